@@ -1,0 +1,206 @@
+"""Every model parameter of ratheal in one place.
+
+Each field carries its source tag, as in ``docs/MODEL.md``:
+
+- ``[paper]`` Wehner, Steiner, Ignatius & Claes, PLoS One 9:e115695 (2014);
+- ``[lit]`` an earlier paper of the same model family (Simon et al. 2011, CMBBE 14:79;
+  Steiner et al. 2013, J R Soc Interface 10:20130389; Claes & Heigele 1999, J Biomech 32:255);
+- ``[assume]`` a project choice that fills a gap; documented in ``docs/ASSUMPTIONS.md``.
+
+All settings are frozen dataclasses, so a settings object can be hashed into a run key
+(:func:`settings_hash`) and stored with every result. Units: mm, N, MPa, days.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+__all__ = [
+    "GRAVITY_M_PER_S2",
+    "TissueProperties",
+    "MaterialSettings",
+    "GeometrySettings",
+    "MeshSettings",
+    "FixatorSettings",
+    "LoadSettings",
+    "RuleSettings",
+    "RAT_THRESHOLDS",
+    "SHEEP_THRESHOLDS",
+    "ModelSettings",
+    "settings_hash",
+    "settings_to_dict",
+    "bodyweight_newton",
+]
+
+#: Standard gravity used to turn grams into newtons (MODEL.md, "Units").
+GRAVITY_M_PER_S2 = 9.81
+
+
+def bodyweight_newton(bodyweight_g: float) -> float:
+    """Convert a bodyweight in grams into a weight in newtons (BW[N] = g × 9.81e-3)."""
+    return bodyweight_g * GRAVITY_M_PER_S2 * 1e-3
+
+
+@dataclass(frozen=True)
+class TissueProperties:
+    """Young's modulus and Poisson's ratio of one tissue."""
+
+    youngs_modulus_mpa: float
+    poissons_ratio: float
+
+
+@dataclass(frozen=True)
+class MaterialSettings:
+    """Tissue table and mixture rules (MODEL.md §2)."""
+
+    #: E = 15,750 MPa [paper]; ν = 0.30 [assume] (EI moves < 0.6 % for ν in 0.25–0.36).
+    cortical: TissueProperties = TissueProperties(15_750.0, 0.30)
+    #: E = 1,000 MPa [paper]; ν = 0.30 [assume].
+    woven_bone: TissueProperties = TissueProperties(1_000.0, 0.30)
+    #: E = 5 MPa [paper]; ν = 0.49 [assume] (Simon 2011 [lit] used 0.45; see docs/ASSUMPTIONS.md).
+    cartilage: TissueProperties = TissueProperties(5.0, 0.49)
+    #: E = 1 MPa [paper]; ν = 0.30 [lit: Simon 2011].
+    connective: TissueProperties = TissueProperties(1.0, 0.30)
+    #: Mixture rule for E: "cubic" Σ E_i c_i³ [lit: Simon 2011] or "linear" Σ E_i c_i [assume].
+    modulus_rule: Literal["cubic", "linear"] = "cubic"
+
+
+@dataclass(frozen=True)
+class GeometrySettings:
+    """Osteotomy and healing-region geometry (MODEL.md §1, §3)."""
+
+    #: Cortical tube inner/outer radius: Ø 2 / 4 mm [paper].
+    cortex_inner_radius_mm: float = 1.0
+    cortex_outer_radius_mm: float = 2.0
+    #: Free length of all models, l = 24 mm [paper, material models]; the healing model keeps
+    #: the same total length for every gap [assume], so fragments are (24 − gap)/2 long.
+    length_mm: float = 24.0
+    #: Healing region: ellipsoid of revolution, outer Ø 10 mm [paper].
+    healing_outer_radius_mm: float = 5.0
+    #: Axial semi-axis of the healing ellipsoid = base + gap/2 [assume].
+    healing_semi_axis_base_mm: float = 5.0
+    #: Axial semi-axis of the callus ellipsoid of the material models 2 and 3 [assume].
+    callus_semi_axis_mm: float = 6.0
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """Structured-mesh resolution. Named levels scale a base layout (see ``fe_core.mesh``)."""
+
+    #: "coarse", "default", "fine", "finer" or "custom" (then ``element_size_mm`` rules).
+    resolution: str = "default"
+    #: Target element edge length in the callus (mm); used when ``resolution == "custom"``.
+    element_size_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class FixatorSettings:
+    """Unilateral external fixator made of beam elements (MODEL.md §3; geometry [assume]).
+
+    Defaults follow the RatExFix family of rat femur fixators in spirit: four pins, two per
+    fragment, in one plane, and a rectangular connecting bar. All numbers are [assume].
+    """
+
+    pin_diameter_mm: float = 1.2
+    pin_youngs_modulus_mpa: float = 110_000.0  # titanium alloy [assume]
+    pin_poissons_ratio: float = 0.3
+    #: Axial distance of each fragment's pins from the osteotomy centre (mm) [assume].
+    pin_positions_mm: tuple[float, ...] = (5.5, 9.5)
+    bar_width_mm: float = 4.0
+    bar_height_mm: float = 4.0
+    bar_youngs_modulus_mpa: float = 110_000.0
+    bar_poissons_ratio: float = 0.3
+    #: Beam elements per pin and per bar segment.
+    elements_per_pin: int = 4
+    #: Radius around a pin axis in which cortex nodes are rigidly tied to the pin (mm).
+    pin_coupling_radius_mm: float = 0.8
+    #: Bounds of the pin offset (free bending length, from the bone axis) searched for Kax.
+    offset_bounds_mm: tuple[float, float] = (2.5, 60.0)
+    #: Relative tolerance on the matched axial stiffness.
+    kax_rel_tol: float = 1e-4
+
+
+@dataclass(frozen=True)
+class LoadSettings:
+    """Physiological load case in multiples of bodyweight (MODEL.md §3).
+
+    Axial compression 6 × BW [paper: Wehner 2010]; the other components are [assume] zero
+    because the source table is not available to us. Forces in BW, moments in BW·mm.
+    """
+
+    axial_bw: float = 6.0
+    shear_x_bw: float = 0.0
+    shear_y_bw: float = 0.0
+    moment_x_bw_mm: float = 0.0
+    moment_y_bw_mm: float = 0.0
+    torque_bw_mm: float = 0.0
+
+
+@dataclass(frozen=True)
+class RuleSettings:
+    """Mechanoregulatory tissue-differentiation rules (MODEL.md §3). Strains are fractions."""
+
+    ev_cart_low: float = -0.053  # [paper, rat]
+    ev_cart_high: float = -0.012  # [paper, rat]
+    ed_cart_high: float = 0.23  # [paper, rat]
+    ed_bone_high: float = 0.29  # [paper, rat]
+    ed_cart_low: float = 0.0  # [paper, fixed]
+    ed_bone_low: float = 1000e-6  # [paper, fixed]
+    #: Change of a concentration per day by formation or resorption, 7 % [paper].
+    rate_per_day: float = 0.07
+    #: Volumetric strain: "trace" ε1+ε2+ε3 [assume default] or "mean" (ε1+ε2+ε3)/3.
+    volumetric_definition: Literal["trace", "mean"] = "trace"
+    #: Distortional strain: "octahedral" (2/3)√Σ(εi−εj)² [assume default] or "von_mises"
+    #: √(½Σ(εi−εj)²).
+    distortional_definition: Literal["octahedral", "von_mises"] = "octahedral"
+
+    @property
+    def ev_bone_low(self) -> float:
+        """εv,bone,low = εv,cart,high [paper]."""
+        return self.ev_cart_high
+
+    @property
+    def ev_bone_high(self) -> float:
+        """εv,bone,high = −εv,cart,high [paper]."""
+        return -self.ev_cart_high
+
+
+#: Calibrated rat thresholds [paper].
+RAT_THRESHOLDS = RuleSettings()
+#: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
+SHEEP_THRESHOLDS = RuleSettings(
+    ev_cart_low=-0.05, ev_cart_high=-0.0085, ed_cart_high=0.16, ed_bone_high=0.07
+)
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """All settings of one simulation; hashed into every run key."""
+
+    materials: MaterialSettings = field(default_factory=MaterialSettings)
+    geometry: GeometrySettings = field(default_factory=GeometrySettings)
+    mesh: MeshSettings = field(default_factory=MeshSettings)
+    fixator: FixatorSettings = field(default_factory=FixatorSettings)
+    load: LoadSettings = field(default_factory=LoadSettings)
+    rules: RuleSettings = field(default_factory=RuleSettings)
+    #: Simulated days (one iteration per day) [paper: 12 weeks for flexible fixation].
+    days: int = 84
+
+    def replace(self, **changes: Any) -> ModelSettings:
+        """Return a copy with top-level fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+def settings_to_dict(settings: Any) -> dict[str, Any]:
+    """Plain, JSON-ready dict of a (nested) settings dataclass."""
+    return json.loads(json.dumps(dataclasses.asdict(settings)))
+
+
+def settings_hash(settings: Any) -> str:
+    """Stable SHA-256 (hex, 16 chars) of a settings dataclass, independent of dict order."""
+    text = json.dumps(settings_to_dict(settings), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
