@@ -90,14 +90,10 @@ def main() -> None:
         typer.echo("error: aborted", err=True)
         sys.exit(1)
     except Exception as exc:  # noqa: BLE001 - the one place that turns errors into exit codes
-        import click
-
-        if isinstance(exc, click.exceptions.UsageError):
-            exc.show()
-            sys.exit(2)
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
+        show = getattr(exc, "show", None)
+        if callable(show) and hasattr(exc, "exit_code"):  # click/typer usage errors
+            show()
+            sys.exit(2 if type(exc).__name__ != "ClickException" else exc.exit_code)
         if debug:
             raise
         code = 2 if isinstance(exc, InputError) else 1

@@ -84,7 +84,7 @@ class GeometrySettings:
     #: Axial semi-axis of the healing ellipsoid = base + gap/2 [assume].
     healing_semi_axis_base_mm: float = 5.0
     #: Axial semi-axis of the callus ellipsoid of the material models 2 and 3 [assume].
-    callus_semi_axis_mm: float = 6.0
+    callus_semi_axis_mm: float = 7.0
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,17 @@ class FixatorSettings:
     offset_bounds_mm: tuple[float, float] = (2.5, 60.0)
     #: Relative tolerance on the matched axial stiffness.
     kax_rel_tol: float = 1e-4
+    #: Beam theory of the pin and bar elements [assume]: "timoshenko" (shear deformation with
+    #: Cowper's 1966 shear coefficients, J Appl Mech 33:335) or "euler_bernoulli". Pins are
+    #: short (offset/diameter down to ~2.5), where shear compliance is 5-25 %; the offset is
+    #: solved for Kax anyway, so this choice moves the solved offset, not the matched stiffness.
+    beam_theory: Literal["timoshenko", "euler_bernoulli"] = "timoshenko"
+    #: Fragment kinematics of the beam-theory Kax estimate (``fe_core.beams``) [assume]:
+    #: "guided" — each fragment translates along the bone axis only (a testing-machine
+    #: reading); "free" — distal fragment fixed, proximal fragment loaded by a pure axial force
+    #: on the bone axis and free to rotate and translate laterally (the healing model's load
+    #: case with the other five load components zero).
+    kax_fragment_motion: Literal["guided", "free"] = "guided"
 
 
 @dataclass(frozen=True)
@@ -157,6 +168,19 @@ class RuleSettings:
     #: Distortional strain: "octahedral" (2/3)√Σ(εi−εj)² [assume default] or "von_mises"
     #: √(½Σ(εi−εj)²).
     distortional_definition: Literal["octahedral", "von_mises"] = "octahedral"
+    #: How formation treats the other tissue [assume; the paper does not say]. In both modes
+    #: resorption runs first, then bone formation, then cartilage formation; no concentration
+    #: changes by more than ``rate_per_day`` a day.
+    #: "bone_replaces_cartilage": bone takes its room from connective tissue first, then from
+    #: cartilage (endochondral replacement); cartilage takes room from connective tissue only.
+    #: "clip": both take room from connective tissue only; a gain is clipped to the free room.
+    #: With ``resorption="outside_own_window"`` the two differ only where both windows overlap.
+    competition: Literal["bone_replaces_cartilage", "clip"] = "bone_replaces_cartilage"
+    #: Where a tissue is resorbed. "outside_own_window" [paper reading: "Outside these ranges,
+    #: resorption of these tissues will occur"]: bone outside the bone window, cartilage outside
+    #: the cartilage window. "outside_all_windows" [assume, alternative]: a tissue is resorbed
+    #: only where neither tissue forms.
+    resorption: Literal["outside_own_window", "outside_all_windows"] = "outside_own_window"
 
     @property
     def ev_bone_low(self) -> float:
