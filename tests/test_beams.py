@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from ratheal.fe_core.beams import (
     axial_stiffness,
     axial_stiffness_curve,

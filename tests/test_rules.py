@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.rules import (
     distortional_strain,
