@@ -28,6 +28,7 @@ __all__ = [
     "FixatorSettings",
     "LoadSettings",
     "RuleSettings",
+    "NumericsSettings",
     "RAT_THRESHOLDS",
     "SHEEP_THRESHOLDS",
     "ModelSettings",
@@ -108,8 +109,9 @@ class FixatorSettings:
     pin_diameter_mm: float = 1.2
     pin_youngs_modulus_mpa: float = 110_000.0  # titanium alloy [assume]
     pin_poissons_ratio: float = 0.3
-    #: Axial distance of each fragment's pins from the osteotomy centre (mm) [assume].
-    pin_positions_mm: tuple[float, ...] = (5.5, 9.5)
+    #: Axial distance of each fragment's pins from the osteotomy centre (mm) [assume]; outside
+    #: the largest healing region (semi-axis 6 mm at a 2 mm gap) and clear of the model ends.
+    pin_positions_mm: tuple[float, ...] = (7.0, 10.0)
     bar_width_mm: float = 4.0
     bar_height_mm: float = 4.0
     bar_youngs_modulus_mpa: float = 110_000.0
@@ -117,8 +119,9 @@ class FixatorSettings:
     #: Beam elements per pin and per bar segment.
     elements_per_pin: int = 4
     #: Radius around a pin axis in which cortex nodes are rigidly tied to the pin (mm).
-    pin_coupling_radius_mm: float = 0.8
-    #: Bounds of the pin offset (free bending length, from the bone axis) searched for Kax.
+    pin_coupling_radius_mm: float = 0.6
+    #: Bounds of the pin offset (free bending length from the attachment node on the cortex
+    #: surface to the bar axis) searched for Kax (mm).
     offset_bounds_mm: tuple[float, float] = (2.5, 60.0)
     #: Relative tolerance on the matched axial stiffness.
     kax_rel_tol: float = 1e-4
@@ -202,6 +205,25 @@ SHEEP_THRESHOLDS = RuleSettings(
 
 
 @dataclass(frozen=True)
+class NumericsSettings:
+    """Linear solver and daily-solve tolerances [assume: numerics, not physics]."""
+
+    #: "auto" (PARDISO where available, else SuperLU), "pardiso" or "superlu".
+    linear_solver: str = "auto"
+    #: Relative residual ‖b − A x‖ / ‖b‖ at which the daily conjugate gradients stop, for the
+    #: physiological system and for the two bending systems.
+    rtol_load: float = 1e-6
+    rtol_bending: float = 1e-6
+    #: Renew the reused factorization once this many preconditioner applications (one per
+    #: right-hand side and CG iteration) have accumulated since the last one. A
+    #: factorization costs about as much as 30 single substitutions at the default mesh, so
+    #: this "ski-rental" rule stays within twice the best possible schedule.
+    refactor_after_applications: int = 30
+    #: Give up CG (and re-factorize) after this many iterations.
+    max_iterations: int = 60
+
+
+@dataclass(frozen=True)
 class ModelSettings:
     """All settings of one simulation; hashed into every run key."""
 
@@ -211,6 +233,7 @@ class ModelSettings:
     fixator: FixatorSettings = field(default_factory=FixatorSettings)
     load: LoadSettings = field(default_factory=LoadSettings)
     rules: RuleSettings = field(default_factory=RuleSettings)
+    numerics: NumericsSettings = field(default_factory=NumericsSettings)
     #: Simulated days (one iteration per day) [paper: 12 weeks for flexible fixation].
     days: int = 84
 

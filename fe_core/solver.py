@@ -41,6 +41,12 @@ class PardisoCholesky(LinearSolver):
         from pypardiso import PyPardisoSolver
 
         self._solver = PyPardisoSolver(mtype=2)
+        # iparm (1-based, MKL PARDISO reference): 1 = use these values, not defaults;
+        # 2 = nested-dissection (METIS) ordering; 8 = no iterative refinement in the solve
+        # phase (the defaults spend two extra substitutions per solve; callers that need more
+        # accuracy iterate themselves); 24 = two-level parallel factorization.
+        for index, value in ((1, 1), (2, 2), (8, 0), (10, 13), (24, 1)):
+            self._solver.set_iparm(index, value)
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._upper: sp.csr_matrix | None = None
         self._mask: np.ndarray | None = None

@@ -1,0 +1,59 @@
+"""ratheal.surrogate — Gaussian-process surrogate of the FE healing model, and ``predict()``.
+
+Query side (imported here; needs only numpy and json): :func:`predict`, :class:`Prediction`,
+:func:`load_model`, :func:`save_model`, :class:`SurrogateModel`.
+
+Training side (imported on first use, since it pulls in scikit-learn, SciPy and pandas):
+:class:`GPSurrogate`, :func:`train`, :func:`train_surrogate`, :func:`validate`,
+:func:`load_table`, :func:`curve_table`.
+
+Modules: ``transforms`` (input features, output transforms), ``sigmoid``, ``gp_numpy`` (exported
+GP + numpy predictor), ``band`` (band, calibration, t_heal interval), ``model``
+(:class:`SurrogateModel`), ``artifact`` (files), ``prediction``, ``fidelity`` (validation
+metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training``.
+See ``docs/SURROGATE.md``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from ratheal.surrogate.artifact import FORMAT_VERSION, load_model, save_model
+from ratheal.surrogate.model import SurrogateModel
+from ratheal.surrogate.prediction import Prediction, predict
+
+__all__ = [
+    "predict",
+    "Prediction",
+    "load_model",
+    "save_model",
+    "SurrogateModel",
+    "FORMAT_VERSION",
+    "GPSurrogate",
+    "train",
+    "train_surrogate",
+    "validate",
+    "load_table",
+    "curve_table",
+]
+
+_LAZY = {
+    "GPSurrogate": "ratheal.surrogate.estimator",
+    "train": "ratheal.surrogate.training",
+    "train_surrogate": "ratheal.surrogate.training",
+    "validate": "ratheal.surrogate.fidelity",
+    "load_table": "ratheal.surrogate.table",
+    "curve_table": "ratheal.surrogate.table",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,71 @@
+"""ratheal.training_data — designs of runs, the resumable parallel runner, sigmoid fits, the store.
+
+Public API (imported on first use, so ``import ratheal.training_data`` stays cheap):
+
+- designs: :func:`training_grid`, :func:`validation_design`, :func:`read_design_csv`,
+  :func:`write_designs`, :func:`resolve_design`, :class:`Design`;
+- runner: :func:`run_design`, :func:`grid_status`, :func:`design_table`;
+- fits: :func:`fit_sigmoid`, :class:`SigmoidFit`, :func:`time_to_heal`;
+- store: :func:`load_training_table`, :func:`load_validation_table`, :func:`load_table`,
+  :data:`TABLE_COLUMNS`.
+
+Modules: ``designs``, ``fitting``, ``runner`` (orchestration), ``worker`` (one run in a worker),
+``loky_backend``, ``dask_backend``, ``runs`` (per-run records), ``store`` (the table),
+``provenance`` (run keys, versions), ``simulators``, ``progress``, ``report``, and ``testing``
+(a TEST DOUBLE simulator for the machinery's tests; never used for shipped data).
+See ``docs/DATA.md``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "Design",
+    "training_grid",
+    "validation_design",
+    "read_design_csv",
+    "write_designs",
+    "resolve_design",
+    "run_design",
+    "grid_status",
+    "design_table",
+    "fit_sigmoid",
+    "SigmoidFit",
+    "time_to_heal",
+    "load_table",
+    "load_training_table",
+    "load_validation_table",
+    "TABLE_COLUMNS",
+]
+
+_LAZY = {
+    "Design": "designs",
+    "training_grid": "designs",
+    "validation_design": "designs",
+    "read_design_csv": "designs",
+    "write_designs": "designs",
+    "resolve_design": "designs",
+    "run_design": "runner",
+    "grid_status": "runner",
+    "design_table": "runner",
+    "fit_sigmoid": "fitting",
+    "SigmoidFit": "fitting",
+    "time_to_heal": "fitting",
+    "load_table": "store",
+    "load_training_table": "store",
+    "load_validation_table": "store",
+    "TABLE_COLUMNS": "store",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,211 @@
+"""Speed of the surrogate's query path (issue 5, "Must show" 3), medians of one run.
+
+Measures
+
+1. ``predict()`` for one scenario, warm (model loaded and cached);
+2. ``predict()`` for 10,000 scenarios at once;
+3. ``ratheal predict ... --format json`` as a whole process;
+4. a baseline process that loads the scikit-learn GP models with joblib and predicts the same
+   scenario's curve — and the ratio of 4 to 3.
+
+The GPs are fitted here (the baseline needs the scikit-learn objects) on the training table:
+``--data PATH``, else the shipped table if it exists, else a SYNTHETIC table with the shape of
+the training grid (test data from ``tests/surrogate_synth.py``; the output says so). Speed does
+not depend on the numbers in the table, only on its size.
+
+Usage::
+
+    python benchmarks/bench_predict.py [--data TABLE.parquet] [--repeat 7] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+TARGETS = {"single_ms": 1.0, "batch_10k_s": 1.0, "cli_process_s": 0.35}
+ARGS = ["predict", "--bodyweight", "400", "--kax", "50", "--gap", "1", "--format", "json"]
+
+#: The console entry point in a fresh process, leaving out command modules not written yet.
+DRIVER = """
+import importlib.util, sys
+import ratheal.cli.app as app
+app.COMMAND_MODULES[:] = [m for m in app.COMMAND_MODULES if importlib.util.find_spec(m)]
+sys.argv = ["ratheal", *sys.argv[1:]]
+app.main()
+"""
+
+#: Baseline: the scikit-learn models from joblib, predicting the same curve.
+BASELINE = """
+import json, sys
+import joblib
+import numpy as np
+est = joblib.load(sys.argv[1])
+z, s = est.predict_transformed(np.array([[400.0, 50.0, 1.0]]))
+a, b, t0 = est.predict(np.array([[400.0, 50.0, 1.0]]))[0]
+days = np.arange(85.0)
+kc = a / (1.0 + np.exp(-(days - t0) / b))
+print(json.dumps({"a": a, "b": b, "t0": t0, "sd": s[0].tolist(), "kc_mean": kc.tolist()}))
+"""
+
+
+def _median_seconds(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def _process_seconds(cmd: list[str], repeat: int, env: dict[str, str]) -> float:
+    def run() -> None:
+        subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True,
+                       env=env)
+
+    run()  # warm the file cache
+    return _median_seconds(run, repeat)
+
+
+def _training_table(data: str | None) -> tuple[Any, str]:
+    from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE
+
+    if data is not None:
+        return data, f"training table {data}"
+    if DEFAULT_TRAINING_TABLE.is_file():
+        return DEFAULT_TRAINING_TABLE, f"shipped training table {DEFAULT_TRAINING_TABLE}"
+    sys.path.insert(0, str(REPO / "tests"))
+    from surrogate_synth import grid_inputs, make_table
+
+    design = REPO / "training_data" / "designs" / "train.csv"
+    if design.is_file():
+        import csv
+
+        with design.open(newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        inputs = np.array([[float(r[c]) for c in ("bodyweight_g", "kax_n_per_mm", "gap_mm")]
+                           for r in rows])
+        shape = f"the {len(inputs)} scenarios of {design.relative_to(REPO)}"
+    else:
+        inputs = grid_inputs()
+        shape = "a 5×5×5 grid"
+    return (make_table(inputs, seed=1),
+            f"SYNTHETIC table (test data, not FE results) on {shape}: the real dataset does "
+            "not exist yet")
+
+
+def _cli_command(stem: Path, env: dict[str, str]) -> tuple[list[str], str]:
+    script = Path(sys.executable).parent / "ratheal"
+    cmd = [str(script), *ARGS, "--model", str(stem)]
+    if script.is_file():
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        if done.returncode == 0:
+            return cmd, f"console script {script}"
+        reason = done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "failed"
+    else:
+        reason = "no console script next to the interpreter"
+    return ([sys.executable, "-c", DRIVER, *ARGS, "--model", str(stem)],
+            f"python -c <ratheal.cli.app.main()> (the console script failed: {reason})")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run the benchmark, print the figures, and return them."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", help="training table (parquet)")
+    parser.add_argument("--repeat", type=int, default=7, help="runs per process timing")
+    parser.add_argument("--json", help="also write the figures to this file")
+    opts = parser.parse_args(argv)
+
+    import joblib
+
+    from ratheal.surrogate import load_model, predict, save_model
+    from ratheal.surrogate.estimator import GPSurrogate
+    from ratheal.surrogate.training import train_surrogate
+
+    table, source = _training_table(opts.data)
+    print(f"data: {source}")
+    start = time.perf_counter()
+    model, est = train_surrogate(table, estimator=GPSurrogate(), return_estimator=True)
+    fit_s = time.perf_counter() - start
+    n_train = model.metadata["training_data"]["n_used"]
+    print(f"fitted 3 GPs on {n_train} runs in {fit_s:.1f} s (settings {est.get_params()})")
+
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        stem = Path(tmp) / "surrogate"
+        save_model(model, stem)
+        joblib.dump(est, Path(tmp) / "sklearn_gps.joblib")
+        loaded = load_model(stem)
+
+        for _ in range(100):
+            predict(400.0, 50.0, 1.0, model=loaded)
+        single = []
+        for _ in range(2000):
+            t = time.perf_counter()
+            predict(400.0, 50.0, 1.0, model=loaded)
+            single.append(time.perf_counter() - t)
+        single_ms = 1e3 * statistics.median(single)
+
+        rng = np.random.default_rng(0)
+        bw = rng.uniform(250, 550, 10_000)
+        kax = np.exp(rng.uniform(np.log(10), np.log(119), 10_000))
+        gap = np.exp(rng.uniform(np.log(0.5), np.log(2.0), 10_000))
+        predict(bw, kax, gap, model=loaded)
+        batch_s = _median_seconds(lambda: predict(bw, kax, gap, model=loaded), opts.repeat)
+
+        cli, how = _cli_command(stem, env)
+        cli_s = _process_seconds(cli, opts.repeat, env)
+        base_s = _process_seconds([sys.executable, "-c", BASELINE,
+                                   str(Path(tmp) / "sklearn_gps.joblib")], opts.repeat, env)
+
+    figures = {
+        "data": source,
+        "n_training_runs": n_train,
+        "single_ms": single_ms,
+        "batch_10k_s": batch_s,
+        "cli_process_s": cli_s,
+        "baseline_process_s": base_s,
+        "baseline_over_cli": base_s / cli_s,
+        "cli_command": how,
+        "python": sys.version.split()[0],
+        "pythondontwritebytecode": bool(os.environ.get("PYTHONDONTWRITEBYTECODE")),
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+    }
+    rows = [
+        ("predict(), one scenario, warm", f"{single_ms:.3f} ms", "≤ 1 ms",
+         single_ms <= TARGETS["single_ms"]),
+        ("predict(), 10,000 scenarios", f"{batch_s:.3f} s", "≤ 1 s",
+         batch_s <= TARGETS["batch_10k_s"]),
+        ("`ratheal predict ... --format json` process", f"{cli_s:.3f} s", "≤ 0.35 s",
+         cli_s <= TARGETS["cli_process_s"]),
+        ("baseline process (joblib + scikit-learn)", f"{base_s:.3f} s", "", None),
+    ]
+    print(f"medians ({opts.repeat} runs per process figure, 2000 single calls):")
+    for name, value, target, ok in rows:
+        mark = "" if ok is None else ("  ok" if ok else "  MISSED")
+        print(f"  {name:<46} {value:>10}  {target:<8}{mark}")
+    print(f"  baseline / ratheal predict process: {base_s / cli_s:.1f}×")
+    print(f"  process timed: {how}")
+    if figures["pythondontwritebytecode"]:
+        print("  note: PYTHONDONTWRITEBYTECODE is set, so uncached sources are compiled at "
+              "every start")
+    if figures["load_average"] is not None:
+        print(f"  1-minute load average during the run: {figures['load_average']:.2f}")
+    if opts.json:
+        Path(opts.json).write_text(json.dumps(figures, indent=1) + "\n")
+    return figures
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,252 @@
+"""``ratheal grid``: designs of runs, the resumable parallel runner, status and report.
+
+Heavy libraries (numpy, scipy, pandas, joblib, dask, matplotlib) are imported inside the
+command functions so that ``ratheal --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from ratheal.cli.app import app
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ratheal.fe_core.settings import ModelSettings
+
+__all__ = ["grid_app", "run", "status", "report", "designs"]
+
+grid_app = typer.Typer(
+    name="grid",
+    help=(
+        "Training data: design CSVs, a parallel resumable runner (loky or dask), status and a "
+        "time-to-heal report.\n\nExample: ratheal grid run --design train --jobs 2"
+    ),
+    no_args_is_help=True,
+)
+app.add_typer(grid_app, name="grid")
+
+#: Mesh resolutions accepted by --resolution when the FE core does not list its own.
+_RESOLUTIONS = ("coarse", "default", "fine", "finer")
+
+DesignOpt = Annotated[
+    str,
+    typer.Option(
+        "--design", help="'train', 'validation' (the shipped CSVs) or a design CSV file."
+    ),
+]
+ResolutionOpt = Annotated[
+    str, typer.Option("--resolution", help="Mesh resolution: coarse, default, fine or finer.")
+]
+DaysOpt = Annotated[
+    int | None, typer.Option("--days", help="Simulated days (default: the model's 84).")
+]
+StoreOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--store",
+        help="Store folder (runs/ and data/); default $RATHEAL_GRID_STORE or the package's "
+        "training_data/ folder.",
+    ),
+]
+SimulatorOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--simulator",
+        hidden=True,
+        help="Testing only: dotted name of a simulator to call instead of the FE model.",
+    ),
+]
+
+
+def _settings(resolution: str, days: int | None) -> ModelSettings:
+    from ratheal.fe_core import settings as fe_settings
+    from ratheal.fe_core.errors import InputError
+
+    known = tuple(getattr(fe_settings, "RESOLUTIONS", _RESOLUTIONS))
+    if resolution not in known:
+        raise InputError(f"--resolution must be one of {', '.join(known)}, got {resolution!r}")
+    changes: dict[str, object] = {"mesh": fe_settings.MeshSettings(resolution=resolution)}
+    if days is not None:
+        if days < 1:
+            raise InputError(f"--days must be >= 1, got {days}")
+        changes["days"] = days
+    return fe_settings.ModelSettings().replace(**changes)
+
+
+def _simulator(name: str | None) -> str:
+    from ratheal.training_data.simulators import DEFAULT_SIMULATOR
+
+    return name or DEFAULT_SIMULATOR
+
+
+@grid_app.command("run")
+def run(
+    design: DesignOpt = "train",
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs", "-j",
+            help="Worker processes (default: the number of cores; with --scheduler the "
+            "cluster's size rules).",
+        ),
+    ] = None,
+    backend: Annotated[
+        str, typer.Option("--backend", help="'loky' (local processes) or 'dask'.")
+    ] = "loky",
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Dask scheduler address (with --backend dask); default: a LocalCluster.",
+        ),
+    ] = None,
+    resolution: ResolutionOpt = "default",
+    days: DaysOpt = None,
+    store: StoreOpt = None,
+    retry_failed: Annotated[
+        bool, typer.Option("--retry-failed", help="Run again the runs stored as failed.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    simulator: SimulatorOpt = None,
+) -> None:
+    """Run the scenarios of a design that are not stored yet, in parallel; store each at once.
+
+    A killed grid loses only the runs in flight: run the same command again to resume.
+
+    Failed runs are stored with their error and skipped unless --retry-failed.
+
+    At the end STORE/data/<design>.parquet and its provenance JSON are rewritten.
+
+    Exit code 1 if any run of the design is stored as failed.
+
+    Example: ratheal grid run --design validation --jobs 2 --resolution coarse
+    """
+    from joblib import cpu_count
+
+    from ratheal.fe_core.errors import InputError
+    from ratheal.training_data.designs import resolve_design
+    from ratheal.training_data.runner import BACKENDS, run_design
+
+    if backend not in BACKENDS:
+        raise InputError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if scheduler is not None and backend != "dask":
+        raise InputError("--scheduler needs --backend dask")
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    settings = _settings(resolution, days)
+    chosen = resolve_design(design)
+    summary = run_design(
+        chosen,
+        settings,
+        store_dir=store,
+        jobs=jobs if jobs is not None else cpu_count(),
+        backend=backend,
+        scheduler=scheduler,
+        simulator=_simulator(simulator),
+        retry_failed=retry_failed,
+        progress=not quiet,
+    )
+    state = summary.status
+    typer.echo(
+        f"{state.design}: {state.total} runs; this call: {summary.ran_done} done, "
+        f"{summary.ran_failed} failed, {summary.skipped} already stored; store: {state.done} done, "
+        f"{state.failed} failed, {state.pending} pending; table {state.table} "
+        f"({summary.wall_seconds:.1f} s)"
+    )
+    if state.failed:
+        typer.echo(
+            f"warning: {state.failed} run(s) failed; see `ratheal grid status`, rerun with "
+            "--retry-failed",
+            err=True,
+        )
+        raise typer.Exit(1)
+
+
+@grid_app.command("status")
+def status(
+    design: DesignOpt = "train",
+    resolution: ResolutionOpt = "default",
+    days: DaysOpt = None,
+    store: StoreOpt = None,
+    simulator: SimulatorOpt = None,
+) -> None:
+    """Count the runs of a design stored as done or failed, and those still pending.
+
+    Example: ratheal grid status --design validation
+    """
+    from ratheal.training_data.designs import resolve_design
+    from ratheal.training_data.runner import grid_status
+
+    state = grid_status(
+        resolve_design(design), _settings(resolution, days), store, _simulator(simulator)
+    )
+    done = "complete" if state.complete else "incomplete"
+    typer.echo(
+        f"{state.design}: {state.total} runs: {state.done} done, {state.failed} failed, "
+        f"{state.pending} pending ({done})"
+    )
+    table = state.table
+    typer.echo(f"table: {table}" + ("" if table and table.exists() else " (not written yet)"))
+    for key, scenario, error in state.failures[:20]:
+        inputs = ", ".join(f"{k}={v:g}" for k, v in scenario.items())
+        typer.echo(f"failed {key} ({inputs}): {error}")
+    if len(state.failures) > 20:
+        typer.echo(f"... and {len(state.failures) - 20} more failed runs")
+
+
+@grid_app.command("report")
+def report(
+    design: DesignOpt = "train",
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Also save the time-to-heal heat map (.png, .pdf, .svg)."),
+    ] = None,
+    resolution: ResolutionOpt = "default",
+    days: DaysOpt = None,
+    store: StoreOpt = None,
+    simulator: SimulatorOpt = None,
+) -> None:
+    """Fit fidelity and time to heal over BW × Kax for gaps 1 and 2 mm (the paper's Fig. 6).
+
+    Reads the stored runs (also while a grid is still running).
+
+    Example: ratheal grid report --design train --plot fig6.png
+    """
+    from ratheal.fe_core.errors import InputError, RathealError
+    from ratheal.training_data.designs import resolve_design
+    from ratheal.training_data.report import format_report, plot_time_to_heal
+    from ratheal.training_data.runner import design_table
+
+    if plot is not None and plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise InputError(f"--plot must end in .png, .pdf or .svg, got {plot.name!r}")
+    chosen = resolve_design(design)
+    frame = design_table(chosen, _settings(resolution, days), store, _simulator(simulator))
+    if frame.empty:
+        raise RathealError(
+            f"no stored runs for design {chosen.name!r} at resolution {resolution!r}; "
+            "run `ratheal grid run` first"
+        )
+    name = chosen.name if simulator is None else f"{chosen.name} [simulator {simulator}]"
+    typer.echo(format_report(frame, name))
+    if plot is not None:
+        typer.echo(f"plot: {plot_time_to_heal(frame, plot, title=f'design {name}')}")
+
+
+@grid_app.command("designs")
+def designs(
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Folder for train.csv and validation.csv (default: shipped)."),
+    ] = None,
+) -> None:
+    """Write the training grid and the Latin-hypercube validation design as CSV files.
+
+    Example: ratheal grid designs --out /tmp/designs
+    """
+    from ratheal.training_data.designs import read_design_csv, write_designs
+
+    for name, path in write_designs(out).items():
+        typer.echo(f"{name}: {len(read_design_csv(path))} scenarios -> {path}")

@@ -1,0 +1,47 @@
+"""Provenance of results: package versions and the code revision."""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+__all__ = ["package_versions", "code_revision", "MODEL_VERSION"]
+
+#: Version of the healing model's numerics; part of every run key. Bump it whenever a change
+#: alters simulated curves, so that stored runs are not mistaken for current ones.
+MODEL_VERSION = "1"
+
+_PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "pandas")
+
+
+@functools.cache
+def package_versions() -> dict[str, str]:
+    """Installed versions of ratheal and its numerical dependencies."""
+    found = {}
+    for name in _PACKAGES:
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return found
+
+
+@functools.cache
+def code_revision() -> str:
+    """Git commit of the ratheal source tree ("+dirty" if modified), or $RATHEAL_REVISION,
+    or "unknown" for an installed copy without git metadata."""
+    if os.environ.get("RATHEAL_REVISION"):
+        return os.environ["RATHEAL_REVISION"]
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
+                                "fe_core", "training_data", "surrogate", "cli"],
+                               capture_output=True, text=True, timeout=5, check=True).stdout
+        return rev + ("+dirty" if dirty.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

@@ -1,0 +1,159 @@
+"""A fitted Gaussian process as plain arrays, and its pure-numpy predictor.
+
+The training side (:mod:`ratheal.surrogate.estimator`) fits scikit-learn
+``GaussianProcessRegressor`` models with the kernel ``C · k(ℓ) + White(σ²)`` where ``k`` is an
+anisotropic Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel, and exports each one to a
+:class:`NumpyGP`. Answering a query then needs only numpy and reproduces scikit-learn's
+``predict(X, return_std=True)`` (mean and std, including the white-noise term in the std and
+the ``normalize_y`` rescaling) to round-off:
+
+- mean = y_std · (K(X*, X) α) + y_mean
+- var  = y_std² · (C + σ² − ‖L⁻¹ K(X, X*)‖²),   clipped at 0
+
+where L is the Cholesky factor of K(X, X) + (σ² + jitter) I; its inverse ``l_inv`` is stored so
+that the variance is one matrix product.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["NumpyGP", "ARRAY_FIELDS"]
+
+#: Names of the arrays a :class:`NumpyGP` is stored as (each prefixed per output).
+ARRAY_FIELDS = ("x_train", "alpha", "l_inv", "length_scale", "scalars")
+
+
+@dataclass(frozen=True, eq=False)
+class NumpyGP:
+    """A fitted GP regressor in plain arrays.
+
+    Attributes
+    ----------
+    x_train : ndarray, shape (n, d)
+        Training inputs (scaled features).
+    alpha : ndarray, shape (n,)
+        K⁻¹ y of the normalised targets.
+    l_inv : ndarray, shape (n, n)
+        Inverse of the lower Cholesky factor of the training kernel matrix.
+    length_scale : ndarray, shape (d,)
+        Anisotropic length scales.
+    constant : float
+        Signal variance C (of the normalised targets).
+    nu : float
+        Matérn smoothness; ``inf`` for the RBF kernel.
+    noise : float
+        White-noise variance σ² (of the normalised targets).
+    y_mean, y_std : float
+        Target normalisation (``normalize_y``).
+    """
+
+    x_train: np.ndarray
+    alpha: np.ndarray
+    l_inv: np.ndarray
+    length_scale: np.ndarray
+    constant: float
+    nu: float
+    noise: float
+    y_mean: float
+    y_std: float
+
+    def __post_init__(self) -> None:
+        n, d = self.x_train.shape
+        if self.alpha.shape != (n,) or self.l_inv.shape != (n, n):
+            raise ValueError(
+                f"inconsistent GP arrays: x_train {self.x_train.shape}, alpha "
+                f"{self.alpha.shape}, l_inv {self.l_inv.shape}"
+            )
+        if self.length_scale.shape != (d,):
+            raise ValueError(f"length_scale {self.length_scale.shape} does not match d={d}")
+        if self.nu not in (0.5, 1.5, 2.5, math.inf):
+            raise ValueError(f"unsupported Matérn nu={self.nu}")
+
+    @property
+    def n_train(self) -> int:
+        """Number of training points."""
+        return self.x_train.shape[0]
+
+    def kernel(self, x: np.ndarray) -> np.ndarray:
+        """Cross-kernel C·k(x, x_train) (no noise term), shape (m, n)."""
+        xs = x / self.length_scale
+        xt = self.x_train / self.length_scale
+        sq = np.zeros((xs.shape[0], xt.shape[0]))
+        for j in range(xs.shape[1]):  # d = 3: exact differences, no |x|²+|y|²−2xy cancellation
+            diff = xs[:, j, None] - xt[None, :, j]
+            sq += diff * diff
+        if self.nu == math.inf:
+            k = np.exp(-0.5 * sq)
+        else:
+            r = np.sqrt(sq)
+            if self.nu == 0.5:
+                k = np.exp(-r)
+            elif self.nu == 1.5:
+                r *= math.sqrt(3.0)
+                k = (1.0 + r) * np.exp(-r)
+            else:
+                r *= math.sqrt(5.0)
+                k = (1.0 + r + r * r / 3.0) * np.exp(-r)
+        return self.constant * k
+
+    def predict(
+        self, x: np.ndarray, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (and std) at scaled inputs ``x`` of shape (m, d).
+
+        The std is that of a new noisy observation (it includes the white-noise variance), as
+        in scikit-learn.
+        """
+        x = np.asarray(x, dtype=float)
+        k = self.kernel(x)
+        mean = self.y_std * (k @ self.alpha) + self.y_mean
+        if not return_std:
+            return mean
+        v = k @ self.l_inv.T  # rows are (L⁻¹ kᵀ)ᵀ
+        var = (self.constant + self.noise) - np.einsum("ij,ij->i", v, v)
+        np.maximum(var, 0.0, out=var)
+        return mean, self.y_std * np.sqrt(var)
+
+    def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """Plain arrays for an ``.npz`` file, keys ``prefix + field``."""
+        scalars = np.array([self.constant, self.nu, self.noise, self.y_mean, self.y_std])
+        return {
+            f"{prefix}x_train": self.x_train,
+            f"{prefix}alpha": self.alpha,
+            f"{prefix}l_inv": self.l_inv,
+            f"{prefix}length_scale": self.length_scale,
+            f"{prefix}scalars": scalars,
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> NumpyGP:
+        """Inverse of :meth:`to_arrays` (raises ``KeyError``/``ValueError`` if inconsistent)."""
+        get = {name: np.asarray(arrays[prefix + name], dtype=float) for name in ARRAY_FIELDS}
+        constant, nu, noise, y_mean, y_std = (float(v) for v in get["scalars"])
+        return cls(
+            x_train=get["x_train"],
+            alpha=get["alpha"],
+            l_inv=get["l_inv"],
+            length_scale=get["length_scale"],
+            constant=constant,
+            nu=nu,
+            noise=noise,
+            y_mean=y_mean,
+            y_std=y_std,
+        )
+
+    def describe(self) -> dict[str, object]:
+        """JSON-ready summary of the hyper-parameters."""
+        return {
+            "kernel": "rbf" if self.nu == math.inf else f"matern(nu={self.nu:g})",
+            "constant": self.constant,
+            "length_scale": [float(v) for v in self.length_scale],
+            "noise_level": self.noise,
+            "y_mean": self.y_mean,
+            "y_std": self.y_std,
+            "n_train": self.n_train,
+        }

@@ -1,0 +1,171 @@
+"""The query-time surrogate: exported GPs + transforms + calibrated band (numpy only)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ratheal.surrogate.band import Z95, kc_band, natural_params, t_heal_interval
+from ratheal.surrogate.gp_numpy import NumpyGP
+from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, t_heal_sigmoid
+from ratheal.surrogate.transforms import OUTPUT_NAMES, feature_matrix, scale_features
+
+__all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR"]
+
+#: Scenarios evaluated per block in :meth:`SurrogateModel.evaluate` (bounds memory use).
+CHUNK_SCENARIOS = 512
+#: The t_heal interval is searched up to this multiple of the simulated (or requested) days.
+T_HEAL_SEARCH_FACTOR = 2.0
+
+
+@dataclass(eq=False)
+class SurrogateModel:
+    """Everything needed to answer a query, as plain arrays and numbers.
+
+    Attributes
+    ----------
+    gps : tuple of NumpyGP
+        One GP per transformed output (a, b, t0).
+    input_features : tuple of str
+        Feature names (:data:`~ratheal.surrogate.transforms.FEATURES`).
+    feature_bounds : ndarray, shape (3, 2)
+        Scaling of the features to [0, 1].
+    output_transforms : tuple of str
+        Transforms of (a, b, t0).
+    band_inflation : float
+        Calibrated factor ``c`` on the parameter part of the band (see :mod:`.band`).
+    band_floor_sd : float
+        Calibrated floor ``r`` of the band, % of intact.
+    days : ndarray
+        Default days of a prediction (the simulated days of the training data).
+    horizon_days : float
+        Last simulated day of the training data.
+    metadata : dict
+        Provenance, settings and metrics (the ``.json`` side of the artifact).
+    path : str or None
+        File the model was loaded from.
+    """
+
+    gps: tuple[NumpyGP, ...]
+    input_features: tuple[str, ...]
+    feature_bounds: np.ndarray
+    output_transforms: tuple[str, ...]
+    band_inflation: float
+    band_floor_sd: float
+    days: np.ndarray
+    horizon_days: float
+    metadata: dict[str, Any] = field(default_factory=dict)
+    path: str | None = None
+    band_z: float = Z95
+    heal_level: float = HEAL_LEVEL_PERCENT
+
+    def predict_transformed(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """GP posterior mean and SD of the transformed (a, b, t0), each shape (m, 3).
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (m, 3)
+            bodyweight_g, kax_n_per_mm, gap_mm (already validated, > 0).
+        """
+        x = scale_features(feature_matrix(inputs, self.input_features), self.feature_bounds)
+        z_mean = np.empty((x.shape[0], len(self.gps)))
+        z_sd = np.empty_like(z_mean)
+        for j, gp in enumerate(self.gps):
+            z_mean[:, j], z_sd[:, j] = gp.predict(x, return_std=True)
+        return z_mean, z_sd
+
+    def evaluate(self, inputs: np.ndarray, days: np.ndarray) -> dict[str, np.ndarray]:
+        """All predicted quantities for validated inputs, vectorised over scenarios.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (m, 3)
+        days : ndarray, shape (T,)
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``a, b, t0, a_sd, b_sd, t0_sd, t_heal, t_heal_lower, t_heal_upper`` of shape (m,);
+            ``kc_mean, kc_lower, kc_upper`` of shape (m, T); ``t_heal_search`` (0-d): the last
+            day searched for the t_heal interval.
+
+        Notes
+        -----
+        ``t_heal`` is the sigmoid's 90 % day t0 − b·ln(a/90 − 1) at the posterior mean (NaN if
+        a ≤ 90), as in the training data, also when it lies after the simulated days. The
+        interval comes from the band's crossings of 90 % within ``T_HEAL_SEARCH_FACTOR`` times
+        the simulated (or requested) days; a bound not reached there is NaN (open).
+        """
+        inputs = np.asarray(inputs, dtype=float)
+        days = np.asarray(days, dtype=float)
+        if inputs.shape[0] > CHUNK_SCENARIOS:
+            parts = [self.evaluate(inputs[i : i + CHUNK_SCENARIOS], days)
+                     for i in range(0, inputs.shape[0], CHUNK_SCENARIOS)]
+            return {k: (np.concatenate([p[k] for p in parts]) if parts[0][k].ndim else parts[0][k])
+                    for k in parts[0]}
+        y, y_sd = natural_params(*self.predict_transformed(inputs), self.output_transforms)
+        band = {"inflation": self.band_inflation, "floor_sd": self.band_floor_sd, "z": self.band_z}
+        kc_mean, kc_lower, kc_upper, _ = kc_band(days, y, y_sd, **band)
+        search = T_HEAL_SEARCH_FACTOR * max(self.horizon_days, float(days.max()))
+        lo, hi = t_heal_interval(y, y_sd, horizon=search, level=self.heal_level, **band)
+        out = {name: y[:, j] for j, name in enumerate(OUTPUT_NAMES)}
+        out.update({f"{name}_sd": y_sd[:, j] for j, name in enumerate(OUTPUT_NAMES)})
+        out["t_heal"] = t_heal_sigmoid(y[:, 0], y[:, 1], y[:, 2], self.heal_level)
+        out["t_heal_lower"] = lo
+        out["t_heal_upper"] = hi
+        out["kc_mean"], out["kc_lower"], out["kc_upper"] = kc_mean, kc_lower, kc_upper
+        out["t_heal_search"] = np.asarray(search)
+        return out
+
+    def fidelity_summary(self) -> dict[str, Any]:
+        """Compact fidelity figures reported with every prediction."""
+        metrics = self.metadata.get("metrics", {})
+        validation = (metrics.get("validation") or {}).get("summary")
+        summary: dict[str, Any] = {}
+        if validation:
+            summary["basis"] = (
+                f"held-out validation design: {validation['n_scenarios']} fresh FE runs"
+            )
+            for key in ("median_max_abs_error_percent", "p90_max_abs_error_percent",
+                        "median_abs_t_heal_error_days", "band_coverage",
+                        "heal_mismatch_count"):
+                summary[key] = validation.get(key)
+            summary["meets_targets"] = metrics["validation"].get("meets_targets")
+        else:
+            summary["basis"] = ("leave-one-out on the training set only "
+                                "(no validation against fresh FE runs stored)")
+            loo_curves = metrics.get("loo_curves") or {}
+            for key in ("median_max_abs_error_percent", "p90_max_abs_error_percent",
+                        "median_abs_t_heal_error_days", "band_coverage"):
+                summary[key] = loo_curves.get(key)
+        loo = metrics.get("loo") or {}
+        summary["loo"] = {name: {k: loo[name][k] for k in ("q2", "rmse") if k in loo[name]}
+                          for name in OUTPUT_NAMES if name in loo}
+        return summary
+
+    def info(self) -> dict[str, Any]:
+        """Short identification of the model for a prediction's output."""
+        meta = self.metadata
+        data = meta.get("training_data", {})
+        return {
+            "path": self.path,
+            "format_version": meta.get("format_version"),
+            "ratheal_version": meta.get("ratheal_version"),
+            "created_utc": meta.get("created_utc"),
+            "training_data_sha256": data.get("sha256"),
+            "n_training": data.get("n_used"),
+        }
+
+    # -- plain arrays --------------------------------------------------------------------------
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays of the ``.npz`` side of the artifact."""
+        arrays: dict[str, np.ndarray] = {
+            "feature_bounds": np.asarray(self.feature_bounds, dtype=float),
+            "days": np.asarray(self.days, dtype=float),
+        }
+        for name, gp in zip(OUTPUT_NAMES, self.gps, strict=True):
+            arrays.update(gp.to_arrays(f"{name}__"))
+        return arrays

@@ -1,0 +1,284 @@
+"""``predict()``: the Kc(t) curve of a scenario with its band, at once (numpy + json only)."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ratheal.fe_core.errors import InputError, require_positive
+from ratheal.fe_core.scenario import VALIDITY_RANGE
+from ratheal.surrogate.artifact import load_model
+from ratheal.surrogate.model import SurrogateModel
+from ratheal.surrogate.transforms import INPUT_NAMES, ifm_mm
+
+__all__ = [
+    "Prediction", "predict", "resolve_model", "check_days", "json_ready", "MAX_WARNINGS_LISTED",
+]
+
+#: Out-of-range scenarios named one by one in the warnings of a vectorised prediction.
+MAX_WARNINGS_LISTED = 5
+
+
+
+@dataclass
+class Prediction:
+    """The surrogate's answer for one scenario (scalars, 1-D curves) or many (arrays).
+
+    For ``m`` scenarios every per-scenario field has shape (m,) and every curve (m, T).
+
+    Attributes
+    ----------
+    bodyweight_g, kax_n_per_mm, gap_mm : float or ndarray
+        The scenario(s).
+    days : ndarray, shape (T,)
+        Days of the curves.
+    kc_mean, kc_lower, kc_upper : ndarray
+        Kc(t) in % of intact: the sigmoid at the GP posterior mean, and the calibrated 95 % band.
+    a, b, t0 : float or ndarray
+        Sigmoid parameters (posterior mean; for log-modelled b and t0 the exp of the mean).
+    a_sd, b_sd, t0_sd : float or ndarray
+        GP posterior SDs in natural units (first order; not inflated by the band calibration).
+    t_heal_days : float or ndarray
+        Time to heal: the day the mean sigmoid reaches 90 % of intact, t0 − b·ln(a/90 − 1)
+        (the training data's definition); NaN if a ≤ 90 (never heals). A value after
+        ``simulated_days`` is an extrapolation of the sigmoid (and gives a warning).
+    t_heal_lower_days, t_heal_upper_days : float or ndarray
+        95 % interval on t_heal: the days the band's upper and lower edges reach 90 %; NaN if
+        not reached by ``t_heal_search_days`` (an open bound).
+    simulated_days : float
+        Last day of the FE simulations the surrogate was trained on.
+    t_heal_search_days : float
+        Last day searched for the t_heal interval.
+    ifm_mm, ifs : float or ndarray
+        Initial interfragmentary movement 6·BW/Kax (mm) and strain IFM/gap.
+    in_validity_range : bool or ndarray
+        Whether each scenario lies in the paper's validity range.
+    warnings : list of str
+        Extrapolation and similar notices.
+    fidelity : dict
+        How close the surrogate is to the FE model (from the model's stored metrics).
+    model : dict
+        Identification of the model that answered.
+    """
+
+    bodyweight_g: Any
+    kax_n_per_mm: Any
+    gap_mm: Any
+    days: np.ndarray
+    kc_mean: np.ndarray
+    kc_lower: np.ndarray
+    kc_upper: np.ndarray
+    a: Any
+    b: Any
+    t0: Any
+    a_sd: Any
+    b_sd: Any
+    t0_sd: Any
+    t_heal_days: Any
+    t_heal_lower_days: Any
+    t_heal_upper_days: Any
+    simulated_days: float
+    t_heal_search_days: float
+    ifm_mm: Any
+    ifs: Any
+    in_validity_range: Any
+    warnings: list[str] = field(default_factory=list)
+    fidelity: dict[str, Any] = field(default_factory=dict)
+    model: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_scenarios(self) -> int:
+        """1 for a scalar prediction, else the number of scenarios."""
+        return int(np.size(self.bodyweight_g))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict: arrays become lists, NaN becomes None."""
+        return {f.name: json_ready(getattr(self, f.name)) for f in fields(self)}
+
+
+def json_ready(value: Any) -> Any:
+    """Nested dicts/lists/arrays/numpy scalars as plain JSON values (NaN and ±inf → None)."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            return np.where(np.isfinite(value), value, None).tolist()
+        return value.tolist()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _positive_array(name: str, value: Any) -> tuple[np.ndarray, bool]:
+    """Validated values as a 1-D float array, and whether the input was a scalar."""
+    if np.ndim(value) == 0 and not isinstance(value, np.ndarray):
+        return np.array([require_positive(name, value)]), True
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        shown = repr(value)
+        raise InputError(f"{name} must be numbers, got {shown[:60]}") from None
+    if arr.ndim == 0:
+        return np.array([require_positive(name, arr.item())]), True
+    bad = ~(np.isfinite(arr) & (arr > 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad.ravel())[0])
+        raise InputError(f"{name} must be finite numbers > 0; element {i} is {arr.ravel()[i]!r}")
+    return arr.ravel(), False
+
+
+def check_days(days: Any) -> np.ndarray:
+    """Validated days (1-D, finite, ≥ 0) as a float array; raises :class:`InputError`."""
+    try:
+        arr = np.atleast_1d(np.asarray(days, dtype=float))
+    except (TypeError, ValueError):
+        raise InputError(f"days must be numbers, got {repr(days)[:60]}") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise InputError("days must be a non-empty list of numbers")
+    if not np.all(np.isfinite(arr) & (arr >= 0)):
+        raise InputError("days must be finite numbers ≥ 0")
+    return arr
+
+
+def resolve_model(model: SurrogateModel | str | os.PathLike | None) -> SurrogateModel:
+    """A :class:`SurrogateModel` as given, or loaded from a path (None: the shipped model)."""
+    if isinstance(model, SurrogateModel):
+        return model
+    return load_model(model)
+
+
+def _range_problems(values: dict[str, np.ndarray]) -> tuple[np.ndarray, list[list[str]] | None]:
+    inside = np.ones(values["bodyweight_g"].shape, dtype=bool)
+    for name, (low, high) in VALIDITY_RANGE.items():
+        inside &= (values[name] >= low) & (values[name] <= high)
+    if inside.all():
+        return inside, None
+    problems = []
+    for i in np.flatnonzero(~inside)[:MAX_WARNINGS_LISTED]:
+        problems.append([
+            f"{name}={values[name][i]:g} outside [{low:g}, {high:g}]"
+            for name, (low, high) in VALIDITY_RANGE.items()
+            if not low <= values[name][i] <= high
+        ])
+    return inside, problems
+
+
+def predict(
+    bodyweight_g: Any,
+    kax_n_per_mm: Any,
+    gap_mm: Any,
+    days: Any = None,
+    *,
+    model: SurrogateModel | str | os.PathLike | None = None,
+) -> Prediction:
+    """Kc(t) of one or many scenarios from the surrogate, with band, t_heal and fidelity.
+
+    Parameters
+    ----------
+    bodyweight_g, kax_n_per_mm, gap_mm : float or array-like
+        Bodyweight (g), fixator axial stiffness (N/mm), fracture gap (mm); arrays are broadcast
+        together and flattened, giving one scenario per element.
+    days : array-like, optional
+        Days of the curves (default: the simulated days of the training data, 0..84).
+    model : SurrogateModel or path, optional
+        Model to use (default: the shipped model, loaded once and cached).
+
+    Returns
+    -------
+    Prediction
+
+    Raises
+    ------
+    InputError
+        If an input is not a number, not finite, or ≤ 0, or ``days`` is invalid.
+    RathealError
+        If the model cannot be loaded.
+
+    Notes
+    -----
+    Outside the paper's validity range the answer is an extrapolation: it is still given, with
+    ``in_validity_range`` False and a warning.
+    """
+    raw = {}
+    scalar = True
+    for name, value in zip(INPUT_NAMES, (bodyweight_g, kax_n_per_mm, gap_mm), strict=True):
+        raw[name], is_scalar = _positive_array(name, value)
+        scalar &= is_scalar
+    try:
+        bw, kax, gap = np.broadcast_arrays(*(raw[name] for name in INPUT_NAMES))
+    except ValueError:
+        shapes = [raw[n].shape for n in INPUT_NAMES]
+        raise InputError(f"inputs of shapes {shapes} cannot be broadcast together") from None
+    surrogate = resolve_model(model)
+    days_arr = surrogate.days.copy() if days is None else check_days(days)
+    inputs = np.column_stack([bw, kax, gap])
+    out = surrogate.evaluate(inputs, days_arr)
+
+    values = {"bodyweight_g": bw, "kax_n_per_mm": kax, "gap_mm": gap}
+    inside, problems = _range_problems(values)
+    warnings: list[str] = []
+    if problems is not None:
+        if scalar:
+            warnings.append("outside the paper's validity range (" + "; ".join(problems[0])
+                            + "): the result is an extrapolation of the surrogate")
+        else:
+            n_out = int((~inside).sum())
+            listed = "; ".join(
+                f"#{i}: " + ", ".join(p)
+                for i, p in zip(np.flatnonzero(~inside), problems, strict=False)
+            )
+            more = "" if n_out <= len(problems) else f"; and {n_out - len(problems)} more"
+            warnings.append(f"{n_out} of {inside.size} scenarios lie outside the paper's validity "
+                            f"range ({listed}{more}): see in_validity_range; those results are "
+                            "extrapolations")
+    if days_arr.max() > surrogate.horizon_days:
+        warnings.append(f"days after {surrogate.horizon_days:g} lie beyond the simulated period: "
+                        "the curve there is the sigmoid's extrapolation")
+
+    late = np.isfinite(out["t_heal"]) & (out["t_heal"] > surrogate.horizon_days)
+    if late.any():
+        which = "" if scalar else f" for {int(late.sum())} of {late.size} scenarios"
+        warnings.append(f"t_heal lies after the simulated {surrogate.horizon_days:g} days{which}: "
+                        "it is an extrapolation of the sigmoid")
+    ifm = ifm_mm(bw, kax)
+
+    def pick(arr: np.ndarray) -> Any:
+        return float(arr[0]) if scalar else arr
+
+    def pick_curve(arr: np.ndarray) -> np.ndarray:
+        return arr[0] if scalar else arr
+
+    return Prediction(
+        bodyweight_g=pick(bw),
+        kax_n_per_mm=pick(kax),
+        gap_mm=pick(gap),
+        days=days_arr,
+        kc_mean=pick_curve(out["kc_mean"]),
+        kc_lower=pick_curve(out["kc_lower"]),
+        kc_upper=pick_curve(out["kc_upper"]),
+        a=pick(out["a"]),
+        b=pick(out["b"]),
+        t0=pick(out["t0"]),
+        a_sd=pick(out["a_sd"]),
+        b_sd=pick(out["b_sd"]),
+        t0_sd=pick(out["t0_sd"]),
+        t_heal_days=pick(out["t_heal"]),
+        t_heal_lower_days=pick(out["t_heal_lower"]),
+        t_heal_upper_days=pick(out["t_heal_upper"]),
+        simulated_days=surrogate.horizon_days,
+        t_heal_search_days=float(out["t_heal_search"]),
+        ifm_mm=pick(ifm),
+        ifs=pick(ifm / gap),
+        in_validity_range=bool(inside[0]) if scalar else inside,
+        warnings=warnings,
+        fidelity=surrogate.fidelity_summary(),
+        model=surrogate.info(),
+    )

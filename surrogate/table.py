@@ -1,0 +1,217 @@
+"""Reading a training or validation table into plain arrays (training side; uses pandas).
+
+The table is the training-data store's (one row per FE run; columns listed in
+:data:`REQUIRED_COLUMNS`). :func:`load_table` is the one place that reads it: when
+``ratheal.training_data.store.load_training_table`` lands, it becomes a one-line switch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ratheal.fe_core.errors import RathealError
+from ratheal.surrogate.sigmoid import t_heal_sigmoid
+from ratheal.surrogate.transforms import INPUT_NAMES, OUTPUT_NAMES
+
+__all__ = [
+    "REQUIRED_COLUMNS",
+    "DEFAULT_TRAINING_TABLE",
+    "DEFAULT_VALIDATION_TABLE",
+    "CurveTable",
+    "load_table",
+    "curve_table",
+]
+
+#: Columns the surrogate reads (the store has more; they are ignored).
+REQUIRED_COLUMNS = (
+    "run_key", *INPUT_NAMES, "status", "days", "kc_percent", *OUTPUT_NAMES,
+)
+#: Provenance columns summarised into the model's metadata when present.
+PROVENANCE_COLUMNS = ("settings_hash", "model_version", "code_revision", "resolution")
+
+_DATA_DIR = Path(__file__).resolve().parent.parent / "training_data" / "data"
+#: The shipped training table (``ratheal.training_data``'s ``data/train.parquet``).
+DEFAULT_TRAINING_TABLE = _DATA_DIR / "train.parquet"
+#: The shipped validation table (``data/validation.parquet``).
+DEFAULT_VALIDATION_TABLE = _DATA_DIR / "validation.parquet"
+
+
+@dataclass
+class CurveTable:
+    """The usable rows of a table as arrays, sorted by ``run_key``.
+
+    Attributes
+    ----------
+    run_key : list of str
+    inputs : ndarray, shape (n, 3)
+        bodyweight_g, kax_n_per_mm, gap_mm.
+    params : ndarray, shape (n, 3)
+        Sigmoid fits a, b, t0 (NaN allowed when ``require_fit`` was False).
+    days, kc : list of ndarray
+        The FE curve of each row.
+    t_heal : ndarray, shape (n,)
+        Time to heal of each row as the table defines it (``t_heal_days``: the day the row's
+        sigmoid fit reaches 90 %, NaN if it never does); computed from a, b, t0 by the same
+        rule if the table lacks the column.
+    n_rows, n_failed : int
+        Rows in the table; rows with a status other than "done".
+    dropped : dict of str to int
+        Done rows left out, by reason.
+    provenance : dict
+        Distinct values of the provenance columns.
+    source : str
+        Where the table came from.
+    """
+
+    run_key: list[str]
+    inputs: np.ndarray
+    params: np.ndarray
+    days: list[np.ndarray]
+    kc: list[np.ndarray]
+    t_heal: np.ndarray
+    n_rows: int
+    n_failed: int
+    dropped: dict[str, int] = field(default_factory=dict)
+    provenance: dict[str, list[Any]] = field(default_factory=dict)
+    source: str = "DataFrame"
+
+    def __len__(self) -> int:
+        return len(self.run_key)
+
+    def sha256(self) -> str:
+        """Hash of the content the surrogate uses (independent of file encoding and row order)."""
+        h = hashlib.sha256()
+        h.update("\n".join(self.run_key).encode())
+        h.update(np.ascontiguousarray(self.inputs, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.params, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.t_heal, dtype="<f8").tobytes())
+        for d, k in zip(self.days, self.kc, strict=True):
+            h.update(np.ascontiguousarray(d, dtype="<f8").tobytes())
+            h.update(np.ascontiguousarray(k, dtype="<f8").tobytes())
+        return h.hexdigest()
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready description for the model's metadata."""
+        return {
+            "source": self.source,
+            "sha256": self.sha256(),
+            "n_rows": self.n_rows,
+            "n_used": len(self),
+            "n_failed": self.n_failed,
+            "dropped": dict(self.dropped),
+            "provenance": self.provenance,
+        }
+
+
+def load_table(source: Any):
+    """Read a training/validation table (parquet path) or pass a DataFrame through.
+
+    Raises
+    ------
+    RathealError
+        If the file does not exist or cannot be read.
+    """
+    import pandas as pd
+
+    if isinstance(source, pd.DataFrame):
+        return source
+    path = Path(source)
+    if not path.is_file():
+        raise RathealError(
+            f"table {path} not found: produce it with the training-data pipeline, "
+            "or pass the path of an existing table (--data PATH)"
+        )
+    # One-line switch once the store exists (ratheal.training_data.store):
+    #   return load_training_table(path)
+    try:
+        return pd.read_parquet(path)
+    except Exception as exc:  # noqa: BLE001 - any reader failure is the file's fault
+        raise RathealError(f"cannot read table {path}: {exc}") from exc
+
+
+def curve_table(source: Any, *, require_fit: bool = True) -> CurveTable:
+    """The usable rows of a table as a :class:`CurveTable`.
+
+    Parameters
+    ----------
+    source : path or DataFrame or CurveTable
+    require_fit : bool
+        If True (training), rows whose a, b or t0 is missing or not finite, or b/t0 ≤ 0, or
+        whose ``fit_success`` (if the column exists) is False, are dropped; if False
+        (validation), only the FE curve is required.
+    """
+    if isinstance(source, CurveTable):
+        return source
+    df = load_table(source)
+    name = str(source) if not hasattr(source, "columns") else "DataFrame"
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise RathealError(f"table {name} lacks the column(s) {missing}")
+    n_rows = len(df)
+    done = df[df["status"] == "done"].sort_values("run_key", kind="stable")
+    keep, dropped = [], {}
+
+    def drop(reason: str) -> None:
+        dropped[reason] = dropped.get(reason, 0) + 1
+
+    days_list, kc_list = [], []
+    has_t_heal = "t_heal_days" in done.columns
+    has_success = "fit_success" in done.columns
+    for row in done.itertuples(index=False):
+        days = np.asarray(_as_list(row.days), dtype=float)
+        kc = np.asarray(_as_list(row.kc_percent), dtype=float)
+        x = np.array([getattr(row, c) for c in INPUT_NAMES], dtype=float)
+        y = np.array([getattr(row, c) for c in OUTPUT_NAMES], dtype=float)
+        if days.size < 2 or days.shape != kc.shape or not np.all(np.isfinite(kc)):
+            drop("bad curve")
+            continue
+        if not (np.all(np.isfinite(x)) and np.all(x > 0)):
+            drop("bad inputs")
+            continue
+        if require_fit and not (np.all(np.isfinite(y)) and y[1] > 0 and y[2] > 0):
+            drop("no sigmoid fit")
+            continue
+        if require_fit and has_success and row.fit_success is not None and not row.fit_success:
+            drop("sigmoid fit did not converge")
+            continue
+        order = np.argsort(days, kind="stable")
+        if has_t_heal:
+            t_heal = float(row.t_heal_days) if row.t_heal_days is not None else np.nan
+        else:
+            t_heal = float(t_heal_sigmoid(y[0], y[1], y[2]))
+        keep.append((row.run_key, x, y, t_heal))
+        days_list.append(days[order])
+        kc_list.append(kc[order])
+    provenance = {
+        col: sorted({str(v) for v in done[col].dropna().unique()})
+        for col in PROVENANCE_COLUMNS if col in done.columns
+    }
+    return CurveTable(
+        run_key=[k[0] for k in keep],
+        inputs=np.array([k[1] for k in keep]).reshape(-1, 3),
+        params=np.array([k[2] for k in keep]).reshape(-1, 3),
+        days=days_list,
+        kc=kc_list,
+        t_heal=np.array([k[3] for k in keep], dtype=float),
+        n_rows=n_rows,
+        n_failed=int(n_rows - len(done)),
+        dropped=dropped,
+        provenance=provenance,
+        source=name,
+    )
+
+
+def _as_list(value: Any) -> Sequence[float]:
+    if value is None:
+        return []
+    if isinstance(value, str):  # a JSON-encoded list (e.g. from CSV)
+        import json
+
+        return json.loads(value)
+    return value

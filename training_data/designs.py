@@ -1,0 +1,327 @@
+"""Designs of runs: the training grid, the Latin-hypercube validation design, and design CSVs.
+
+A design is an ordered list of :class:`~ratheal.fe_core.scenario.Scenario`. On disk it is a plain
+CSV file with the header ``bodyweight_g,kax_n_per_mm,gap_mm`` and one scenario per line (other
+columns are allowed and ignored). The shipped designs live in ``training_data/designs/``:
+
+- ``train.csv``: a full-factorial grid over the paper's validity range, Kax log-spaced because
+  the response bends at low Kax (IFM = 6 BW / Kax grows like 1/Kax);
+- ``validation.csv``: a Latin hypercube (fixed seed, Kax sampled in log space) inside the same
+  range, with no scenario on the training grid, which training never sees.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from ratheal.fe_core.errors import InputError
+from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
+
+__all__ = [
+    "DESIGN_COLUMNS",
+    "DESIGNS_DIR",
+    "NAMED_DESIGNS",
+    "TRAIN_BODYWEIGHTS_G",
+    "TRAIN_GAPS_MM",
+    "TRAIN_KAX_LEVELS",
+    "VALIDATION_SEED",
+    "VALIDATION_SIZE",
+    "Design",
+    "training_grid",
+    "validation_design",
+    "read_design_csv",
+    "write_design_csv",
+    "write_designs",
+    "resolve_design",
+]
+
+#: Required columns of a design CSV, in the order they are written.
+DESIGN_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm")
+#: Folder of the shipped design CSVs.
+DESIGNS_DIR = Path(__file__).resolve().parent / "designs"
+#: Names accepted by :func:`resolve_design` besides a path.
+NAMED_DESIGNS = ("train", "validation")
+
+#: Training-grid levels. BW: 4 levels, 100 g apart, spanning 250–550 g [paper range].
+TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 450.0, 550.0)
+#: Kax: 7 log-spaced levels from 10 to 119 N/mm (ratio ≈ 1.51), rounded to 0.01 N/mm.
+TRAIN_KAX_LEVELS = 7
+#: Gap: 0.5–2 mm in 0.5 mm steps (1 and 2 mm are the gaps of the paper's Fig. 6).
+TRAIN_GAPS_MM = (0.5, 1.0, 1.5, 2.0)
+#: Validation design: size and seed of the Latin hypercube.
+VALIDATION_SIZE = 24
+VALIDATION_SEED = 20141219
+
+#: Rounding of design values (decimals): 0.1 g, 0.01 N/mm, 0.001 mm.
+_DECIMALS = {"bodyweight_g": 1, "kax_n_per_mm": 2, "gap_mm": 3}
+
+
+@dataclass(frozen=True)
+class Design:
+    """A named, ordered list of scenarios.
+
+    Attributes
+    ----------
+    name : str
+        ``"train"``, ``"validation"`` or the stem of the CSV file; names the stored table.
+    scenarios : tuple of Scenario
+        The runs, in design order.
+    path : str or None
+        The CSV file it was read from.
+    sha256 : str
+        SHA-256 (hex) of the CSV file's bytes, or of the canonical CSV text when built in memory.
+    """
+
+    name: str
+    scenarios: tuple[Scenario, ...]
+    path: str | None = None
+    sha256: str = ""
+
+    def __len__(self) -> int:
+        return len(self.scenarios)
+
+    @classmethod
+    def from_scenarios(cls, name: str, scenarios: Sequence[Scenario]) -> Design:
+        """Build an in-memory design; its hash is that of its canonical CSV text."""
+        scenarios = tuple(scenarios)
+        text = _csv_text(scenarios)
+        return cls(name, scenarios, None, hashlib.sha256(text.encode()).hexdigest())
+
+
+def _kax_levels(count: int) -> list[float]:
+    low, high = VALIDITY_RANGE["kax_n_per_mm"]
+    ratio = (high / low) ** (1.0 / (count - 1))
+    return [round(low * ratio**i, _DECIMALS["kax_n_per_mm"]) for i in range(count)]
+
+
+def training_grid() -> list[Scenario]:
+    """The training grid: BW × Kax (log-spaced) × gap, 4 × 7 × 4 = 112 scenarios.
+
+    Returns
+    -------
+    list of Scenario
+        Ordered by gap, then bodyweight, then Kax.
+    """
+    return [
+        Scenario(bw, kax, gap)
+        for gap in TRAIN_GAPS_MM
+        for bw in TRAIN_BODYWEIGHTS_G
+        for kax in _kax_levels(TRAIN_KAX_LEVELS)
+    ]
+
+
+def validation_design(size: int = VALIDATION_SIZE, seed: int = VALIDATION_SEED) -> list[Scenario]:
+    """Latin-hypercube validation design inside the validity range, off the training grid.
+
+    BW and gap are sampled uniformly, Kax uniformly in log space, with
+    :class:`scipy.stats.qmc.LatinHypercube` (``seed`` fixed); values are rounded to 0.1 g,
+    0.01 N/mm and 0.001 mm.
+
+    Parameters
+    ----------
+    size : int
+        Number of scenarios (at least 2).
+    seed : int
+        Seed of the Latin hypercube.
+
+    Returns
+    -------
+    list of Scenario
+
+    Raises
+    ------
+    InputError
+        If ``size < 2``.
+    """
+    from scipy.stats import qmc
+
+    if size < 2:
+        raise InputError(f"a validation design needs at least 2 scenarios, got {size}")
+    unit = qmc.LatinHypercube(d=3, seed=seed).random(size)
+    (bw_lo, bw_hi), (k_lo, k_hi), (g_lo, g_hi) = (VALIDITY_RANGE[c] for c in DESIGN_COLUMNS)
+    grid = {_point(s) for s in training_grid()}
+    scenarios = []
+    for u_bw, u_kax, u_gap in unit:
+        values = {
+            "bodyweight_g": bw_lo + u_bw * (bw_hi - bw_lo),
+            "kax_n_per_mm": math.exp(math.log(k_lo) + u_kax * (math.log(k_hi) - math.log(k_lo))),
+            "gap_mm": g_lo + u_gap * (g_hi - g_lo),
+        }
+        scenario = Scenario(**{k: round(v, _DECIMALS[k]) for k, v in values.items()})
+        if _point(scenario) in grid:  # pragma: no cover - has probability ~0; guarded anyway
+            raise RuntimeError(f"validation scenario {scenario} lies on the training grid")
+        scenarios.append(scenario)
+    return scenarios
+
+
+def _point(scenario: Scenario) -> tuple[float, float, float]:
+    return tuple(round(getattr(scenario, c), _DECIMALS[c]) for c in DESIGN_COLUMNS)
+
+
+def _csv_text(scenarios: Sequence[Scenario]) -> str:
+    lines = [",".join(DESIGN_COLUMNS)]
+    lines += [",".join(repr(float(getattr(s, c))) for c in DESIGN_COLUMNS) for s in scenarios]
+    return "\n".join(lines) + "\n"
+
+
+def write_design_csv(scenarios: Sequence[Scenario], path: str | os.PathLike[str]) -> Path:
+    """Write ``scenarios`` as a design CSV (atomically: temporary file, then rename).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    path : path-like
+        Destination file; its folder is created if needed.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_text(_csv_text(scenarios), encoding="utf-8")
+    os.replace(tmp, target)
+    return target
+
+
+def write_designs(directory: str | os.PathLike[str] | None = None) -> dict[str, Path]:
+    """Write ``train.csv`` and ``validation.csv`` into ``directory`` (default: the shipped folder).
+
+    Returns
+    -------
+    dict of str to Path
+        ``{"train": ..., "validation": ...}``.
+    """
+    folder = Path(directory) if directory is not None else DESIGNS_DIR
+    return {
+        "train": write_design_csv(training_grid(), folder / "train.csv"),
+        "validation": write_design_csv(validation_design(), folder / "validation.csv"),
+    }
+
+
+def read_design_csv(path: str | os.PathLike[str], name: str | None = None) -> Design:
+    """Read and validate a design CSV.
+
+    Every value must be a finite number > 0 (values outside the paper's validity range are
+    allowed: the simulator runs them and flags them as extrapolations). Blank lines are skipped.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    name : str, optional
+        Design name (default: the file's stem).
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    InputError
+        For a missing or unreadable file, a missing column, a wrong number of fields, or a value
+        that is missing, not a number, not finite or not > 0. The message names the data row
+        (1-based, the header not counted), the file line and the column.
+    """
+    file = Path(path)
+    try:
+        raw = file.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read design file {file}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"design file {file} is not UTF-8 text") from None
+    rows = csv.reader(text.splitlines())
+    header: list[str] | None = None
+    header_line = 0
+    scenarios: list[Scenario] = []
+    seen: dict[tuple[float, float, float], int] = {}
+    data_row = 0
+    for line_no, fields in enumerate(rows, start=1):
+        if not fields or all(not f.strip() for f in fields):
+            continue
+        if header is None:
+            header = [f.strip() for f in fields]
+            header_line = line_no
+            missing = [c for c in DESIGN_COLUMNS if c not in header]
+            if missing:
+                raise InputError(
+                    f"{file}: line {line_no} (header): missing column(s) {', '.join(missing)}; "
+                    f"a design CSV needs the columns {', '.join(DESIGN_COLUMNS)}"
+                )
+            continue
+        data_row += 1
+        where = f"{file}: data row {data_row} (line {line_no})"
+        if len(fields) != len(header):
+            raise InputError(f"{where}: expected {len(header)} fields, got {len(fields)}")
+        values = {}
+        for column in DESIGN_COLUMNS:
+            cell = fields[header.index(column)].strip()
+            values[column] = _parse_value(cell, f"{where}, column {column}")
+        scenario = Scenario(**values)
+        key = _point(scenario)
+        if key in seen:
+            raise InputError(f"{where}: duplicates data row {seen[key]}")
+        seen[key] = data_row
+        scenarios.append(scenario)
+    if header is None:
+        raise InputError(f"{file}: empty design file (no header line)")
+    if not scenarios:
+        raise InputError(f"{file}: no data rows after the header (line {header_line})")
+    return Design(
+        name=name or file.stem,
+        scenarios=tuple(scenarios),
+        path=str(file),
+        sha256=hashlib.sha256(raw).hexdigest(),
+    )
+
+
+def _parse_value(cell: str, where: str) -> float:
+    if not cell:
+        raise InputError(f"{where}: missing value")
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(f"{where}: not a number: {cell!r}") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: not a finite number: {cell!r}")
+    if value <= 0:
+        raise InputError(f"{where}: must be > 0, got {cell}")
+    return value
+
+
+def resolve_design(spec: str | os.PathLike[str]) -> Design:
+    """A design by name (``"train"``, ``"validation"``: the shipped CSVs) or by CSV path.
+
+    Raises
+    ------
+    InputError
+        If ``spec`` names no shipped design and is not a readable, valid design CSV.
+    """
+    text = os.fspath(spec)
+    if text in NAMED_DESIGNS:
+        path = DESIGNS_DIR / f"{text}.csv"
+        if not path.exists():
+            raise InputError(
+                f"the shipped design {text!r} is missing ({path}); write it with "
+                "`ratheal grid designs`"
+            )
+        return read_design_csv(path, name=text)
+    if not text.lower().endswith(".csv") and not Path(text).exists():
+        raise InputError(
+            f"--design must be one of {', '.join(NAMED_DESIGNS)} or a CSV file, got {text!r}"
+        )
+    design = read_design_csv(text)
+    if design.name in NAMED_DESIGNS and Path(text).resolve() != DESIGNS_DIR / f"{design.name}.csv":
+        # A user's own "train.csv" must not overwrite the shipped table of the same name.
+        design = replace(design, name=f"{design.name}-{design.sha256[:8]}")
+    return design

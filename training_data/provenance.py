@@ -1,0 +1,135 @@
+"""Run keys, model version, code revision and library versions recorded with every run."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import json
+import os
+import platform
+import subprocess
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from ratheal.fe_core.scenario import Scenario
+from ratheal.fe_core.settings import ModelSettings, settings_hash
+
+__all__ = [
+    "LIBRARIES",
+    "run_key",
+    "model_version",
+    "code_revision",
+    "library_versions",
+]
+
+#: Distributions whose versions are stored with each run (those not installed are left out).
+LIBRARIES = (
+    "ratheal",
+    "numpy",
+    "scipy",
+    "scikit-fem",
+    "meshio",
+    "pypardiso",
+    "pyamg",
+    "mkl",
+    "joblib",
+    "threadpoolctl",
+    "dask",
+    "distributed",
+    "pandas",
+    "pyarrow",
+)
+
+
+def run_key(
+    scenario: Scenario,
+    settings: ModelSettings,
+    model_version: str,
+    simulator: str | None = None,
+) -> str:
+    """Key of one run: SHA-256 (hex, 20 chars) of scenario, settings hash and model version.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    settings : ModelSettings
+    model_version : str
+        See :func:`model_version`.
+    simulator : str, optional
+        Name of a simulator other than the FE simulator (e.g. a test double). It enters the
+        key, so runs of different simulators never share a key; ``None`` for the FE simulator.
+
+    Returns
+    -------
+    str
+    """
+    payload: dict[str, Any] = {
+        "scenario": scenario.to_dict(),
+        "settings_hash": settings_hash(settings),
+        "model_version": model_version,
+    }
+    if simulator is not None:
+        payload["simulator"] = simulator
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def model_version() -> str:
+    """Version of the simulation model: ``MODEL_VERSION`` of ``ratheal.fe_core.provenance`` (or
+    of ``ratheal.fe_core``), else the installed ratheal version."""
+    for module in ("ratheal.fe_core.provenance", "ratheal.fe_core"):
+        try:
+            declared = getattr(importlib.import_module(module), "MODEL_VERSION", None)
+        except ModuleNotFoundError:
+            continue
+        if declared:
+            return str(declared)
+    try:
+        return version("ratheal")
+    except PackageNotFoundError:  # pragma: no cover - uninstalled source tree
+        return "0+unknown"
+
+
+@functools.cache
+def code_revision() -> str:
+    """Git revision of the ratheal source tree, ``+dirty`` if tracked Python sources or
+    pyproject.toml differ from it; ``$RATHEAL_REVISION`` if set; ``"unknown"`` outside a git
+    checkout.
+
+    Only code counts: the run records and tables a grid writes into ``training_data/`` while it
+    runs must not mark the code that produces them as modified.
+    """
+    if os.environ.get("RATHEAL_REVISION"):
+        return os.environ["RATHEAL_REVISION"]
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> str:
+        out = subprocess.run(
+            ["git", *args], cwd=root, capture_output=True, text=True, timeout=20, check=True
+        )
+        return out.stdout.strip()
+
+    try:
+        head = git("rev-parse", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", "*.py", "pyproject.toml")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return f"{head}+dirty" if dirty else head
+
+
+@functools.cache
+def _versions() -> tuple[tuple[str, str], ...]:
+    found = [("python", platform.python_version())]
+    for name in LIBRARIES:
+        try:
+            found.append((name, version(name)))
+        except PackageNotFoundError:
+            continue
+    return tuple(found)
+
+
+def library_versions() -> dict[str, str]:
+    """Python and library versions of this process, e.g. ``{"python": "3.11.7", ...}``."""
+    return dict(_versions())

@@ -1,0 +1,343 @@
+"""Run a design of scenarios through the simulator: parallel, resumable, one record per run.
+
+Each run is keyed by a hash of its scenario, the settings hash and the model version
+(:func:`~ratheal.training_data.provenance.run_key`). The parent process writes each record the
+moment it arrives (atomically, :class:`~ratheal.training_data.runs.RunStore`), so a grid that is
+killed loses only the runs in flight, and running it again skips every run already stored.
+Failed runs are stored with their error and skipped on later invocations unless
+``retry_failed=True``. At the end (also after an error or Ctrl-C) the design's table is
+rewritten from the stored records (:func:`~ratheal.training_data.store.consolidate`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.scenario import Scenario
+from ratheal.fe_core.settings import ModelSettings
+from ratheal.training_data.designs import Design, resolve_design
+from ratheal.training_data.progress import Progress
+from ratheal.training_data.provenance import code_revision, model_version, run_key
+from ratheal.training_data.runs import RunStore
+from ratheal.training_data.simulators import (
+    DEFAULT_SIMULATOR,
+    Simulator,
+    real_simulator,
+    resolve_simulator,
+    simulator_name,
+)
+from ratheal.training_data.store import build_table, consolidate, default_store_dir, table_path
+from ratheal.training_data.worker import DONE, FAILED, RunTask
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+__all__ = [
+    "BACKENDS",
+    "GridStatus",
+    "RunSummary",
+    "as_design",
+    "design_keys",
+    "design_table",
+    "grid_status",
+    "run_design",
+]
+
+#: Execution backends of :func:`run_design`.
+BACKENDS = ("loky", "dask")
+
+DesignLike = Design | Sequence[Scenario] | str | os.PathLike[str]
+
+
+@dataclass(frozen=True)
+class GridStatus:
+    """What is stored for one design.
+
+    Attributes
+    ----------
+    design : str
+    total, done, failed, pending : int
+        Scenarios in the design, and how many are stored as done, stored as failed, not stored.
+    failures : list of (run_key, scenario dict, error)
+    table : Path
+        Where the design's table is (or will be) written.
+    """
+
+    design: str
+    total: int
+    done: int
+    failed: int
+    pending: int
+    failures: list[tuple[str, dict[str, float], str]] = field(default_factory=list)
+    table: Path | None = None
+
+    @property
+    def complete(self) -> bool:
+        """True if every run is stored and finished without error."""
+        return self.done == self.total
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What one :func:`run_design` call did.
+
+    Attributes
+    ----------
+    status : GridStatus
+        The store after the call.
+    skipped : int
+        Runs already stored (done, or failed without ``retry_failed``) and not run again.
+    ran_done, ran_failed : int
+        Runs finished by this call, by outcome.
+    wall_seconds : float
+    """
+
+    status: GridStatus
+    skipped: int
+    ran_done: int
+    ran_failed: int
+    wall_seconds: float
+
+
+def as_design(design: DesignLike) -> Design:
+    """A :class:`Design` from a Design, a sequence of scenarios, a design name or a CSV path."""
+    if isinstance(design, Design):
+        return design
+    if isinstance(design, (str, os.PathLike)):
+        return resolve_design(design)
+    scenarios = list(design)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise InputError("a design must be a non-empty sequence of Scenario")
+    return Design.from_scenarios("custom", scenarios)
+
+
+def _key_simulator(spec: str | Simulator) -> str | None:
+    name = simulator_name(spec)
+    return None if name == DEFAULT_SIMULATOR else name
+
+
+def design_keys(
+    design: Design, settings: ModelSettings, simulator: str | Simulator = DEFAULT_SIMULATOR
+) -> list[str]:
+    """The run key of each scenario of ``design``, in design order.
+
+    Raises
+    ------
+    InputError
+        If two scenarios have the same key (a duplicated scenario).
+    """
+    version = model_version()
+    sim = _key_simulator(simulator)
+    keys = [run_key(s, settings, version, sim) for s in design.scenarios]
+    if len(set(keys)) != len(keys):
+        raise InputError(f"design {design.name!r} holds the same scenario twice")
+    return keys
+
+
+def _status(store: RunStore, design: Design, keys: list[str]) -> GridStatus:
+    records = store.read_many(keys)
+    failures = [
+        (k, r["scenario"], str(r.get("error"))) for k, r in records.items() if r["status"] != DONE
+    ]
+    done = sum(1 for r in records.values() if r["status"] == DONE)
+    return GridStatus(
+        design=design.name,
+        total=len(keys),
+        done=done,
+        failed=len(failures),
+        pending=len(keys) - len(records),
+        failures=failures,
+        table=table_path(store.root, design.name),
+    )
+
+
+def grid_status(
+    design: DesignLike,
+    settings: ModelSettings | None = None,
+    store_dir: str | os.PathLike[str] | None = None,
+    simulator: str | Simulator = DEFAULT_SIMULATOR,
+) -> GridStatus:
+    """How many runs of ``design`` (under ``settings``) are stored, failed or pending."""
+    design = as_design(design)
+    settings = settings if settings is not None else ModelSettings()
+    store = RunStore(store_dir if store_dir is not None else default_store_dir())
+    return _status(store, design, design_keys(design, settings, simulator))
+
+
+def design_table(
+    design: DesignLike,
+    settings: ModelSettings | None = None,
+    store_dir: str | os.PathLike[str] | None = None,
+    simulator: str | Simulator = DEFAULT_SIMULATOR,
+) -> pd.DataFrame:
+    """The table of the runs of ``design`` stored so far, built in memory (nothing written)."""
+    design = as_design(design)
+    settings = settings if settings is not None else ModelSettings()
+    store = RunStore(store_dir if store_dir is not None else default_store_dir())
+    keys = design_keys(design, settings, simulator)
+    found = store.read_many(keys)
+    return build_table([(i, found[k]) for i, k in enumerate(keys) if k in found])
+
+
+def _check_simulator(simulator: str | Simulator) -> None:
+    """Fail before anything is written if the simulator cannot be loaded."""
+    if simulator_name(simulator) == DEFAULT_SIMULATOR:
+        try:
+            real_simulator()
+        except ImportError as exc:
+            raise RathealError(
+                f"the FE simulator is not available ({exc}); nothing was run"
+            ) from None
+        return
+    try:
+        resolve_simulator(simulator)
+    except (ImportError, AttributeError, TypeError) as exc:
+        raise InputError(f"cannot load simulator {simulator!r}: {exc}") from None
+
+
+def _execute(
+    tasks: list[RunTask], backend: str, workers: int, threads: int, scheduler: str | None
+) -> Iterator[dict[str, Any]]:
+    if backend == "dask":
+        from ratheal.training_data.dask_backend import run_dask
+
+        return run_dask(tasks, jobs=workers, threads=threads, scheduler=scheduler)
+    from ratheal.training_data.loky_backend import run_loky
+
+    return run_loky(tasks, jobs=workers, threads=threads)
+
+
+def run_design(
+    design: DesignLike,
+    settings: ModelSettings | None = None,
+    store_dir: str | os.PathLike[str] | None = None,
+    jobs: int = 1,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    simulator: str | Simulator = DEFAULT_SIMULATOR,
+    *,
+    retry_failed: bool = False,
+    threads_per_worker: int | None = None,
+    progress: bool = True,
+    write_table: bool = True,
+) -> RunSummary:
+    """Run every scenario of ``design`` that is not stored yet; store each run as it finishes.
+
+    Parameters
+    ----------
+    design : Design, sequence of Scenario, ``"train"``, ``"validation"`` or CSV path
+    settings : ModelSettings, optional
+        Default ``ModelSettings()``.
+    store_dir : path-like, optional
+        Store folder (``runs/`` and ``data/``); default :func:`~.store.default_store_dir`.
+    jobs : int
+        Worker processes (loky, or the dask LocalCluster).
+    backend : {"loky", "dask"}
+    scheduler : str, optional
+        Address of a dask scheduler (``backend="dask"`` only); default: a LocalCluster.
+    simulator : str or callable
+        ``f(scenario, settings) -> HealingResult``, by dotted name or as an importable
+        callable; default: the FE simulator ``ratheal.fe_core.simulate``.
+    retry_failed : bool
+        Run again the runs stored as failed.
+    threads_per_worker : int, optional
+        Math-library threads per worker; default ``max(1, cores // workers)``, and 1 on a
+        remote dask cluster.
+    progress : bool
+        Show a progress bar with ETA on stderr.
+    write_table : bool
+        Rewrite the design's table and provenance at the end (if any of its runs is stored).
+
+    Returns
+    -------
+    RunSummary
+
+    Raises
+    ------
+    InputError
+        For invalid arguments or design (before anything is written).
+    RathealError
+        If the simulator cannot be loaded (nothing written), the store is locked by another
+        grid, or a worker process died (what finished is stored; run again to resume).
+
+    Examples
+    --------
+    >>> from ratheal.training_data.testing import SigmoidTestSimulator
+    >>> summary = run_design(  # doctest: +SKIP
+    ...     "validation", store_dir="/tmp/store", jobs=2, simulator=SigmoidTestSimulator()
+    ... )
+    """
+    from joblib import cpu_count
+
+    t_start = time.perf_counter()
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise InputError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if scheduler is not None and backend != "dask":
+        raise InputError("a scheduler address needs backend='dask'")
+    if threads_per_worker is not None and threads_per_worker < 1:
+        raise InputError(f"threads_per_worker must be >= 1, got {threads_per_worker!r}")
+    design = as_design(design)
+    settings = settings if settings is not None else ModelSettings()
+    keys = design_keys(design, settings, simulator)
+    _check_simulator(simulator)
+    store = RunStore(store_dir if store_dir is not None else default_store_dir())
+    version = model_version()
+    name = simulator_name(simulator)
+    revision = code_revision()
+
+    with store.lock():
+        store.remove_stale_temporaries()
+        stored = store.read_many(keys)
+        todo = [
+            (key, scenario)
+            for key, scenario in zip(keys, design.scenarios, strict=True)
+            if key not in stored or (retry_failed and stored[key]["status"] != DONE)
+        ]
+        workers = max(1, min(jobs, len(todo)))
+        if threads_per_worker is not None:
+            threads = threads_per_worker
+        elif backend == "dask" and scheduler is not None:
+            threads = 1
+        else:
+            threads = max(1, cpu_count() // workers)
+        tasks = [
+            RunTask(key, scenario, settings, simulator, name, version, revision, threads)
+            for key, scenario in todo
+        ]
+        bar = Progress(
+            len(keys), skipped=len(keys) - len(todo), label=f"grid {design.name}", enabled=progress
+        )
+        pending = {task.run_key for task in tasks}
+        ran = {DONE: 0, FAILED: 0}
+        try:
+            if tasks:
+                results = _execute(tasks, backend, workers, threads, scheduler)
+                with contextlib.closing(results):
+                    for record in results:
+                        if record.get("run_key") not in pending:
+                            raise RathealError(f"unexpected record {record.get('run_key')!r}")
+                        pending.discard(record["run_key"])
+                        store.write(record)
+                        ran[DONE if record["status"] == DONE else FAILED] += 1
+                        bar.update(record["status"])
+        finally:
+            bar.close()
+            if write_table and any(store.path(key).exists() for key in keys):
+                consolidate(store.root, design, keys, settings, version, name)
+        status = _status(store, design, keys)
+    return RunSummary(
+        status=status,
+        skipped=len(keys) - len(tasks),
+        ran_done=ran[DONE],
+        ran_failed=ran[FAILED],
+        wall_seconds=time.perf_counter() - t_start,
+    )

@@ -1,0 +1,131 @@
+"""The folder of run records: one JSON file per run, written atomically, one writer at a time.
+
+Layout under a store folder ``STORE``::
+
+    STORE/runs/<run_key>.json     one record per finished (or failed) run
+    STORE/runs/.lock              held by the one `grid run` writing to this store
+    STORE/runs/.<key>.<pid>.tmp   a record being written (renamed into place when complete)
+
+A record is written to a temporary file in the same folder, flushed to disk and renamed over
+its final name (:func:`os.replace`, atomic on POSIX), so a reader sees either no record or a
+whole one, and a process killed at any moment leaves at worst a stray ``.tmp`` file, which the
+next run removes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from ratheal.fe_core.errors import RathealError
+
+__all__ = ["RunStore", "StoreBusyError", "atomic_write_bytes"]
+
+
+class StoreBusyError(RathealError):
+    """Another process is writing to the same store."""
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+class RunStore:
+    """Run records of one store folder.
+
+    Parameters
+    ----------
+    root : path-like
+        The store folder (holds ``runs/`` and ``data/``). Nothing is created until a record is
+        written or the store is locked.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        self.runs_dir = self.root / "runs"
+        self.data_dir = self.root / "data"
+
+    def path(self, run_key: str) -> Path:
+        """File of the record with key ``run_key``."""
+        return self.runs_dir / f"{run_key}.json"
+
+    def write(self, record: dict[str, Any]) -> Path:
+        """Store ``record`` (it must have a ``run_key``) atomically, replacing an older one."""
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        path = self.path(record["run_key"])
+        atomic_write_bytes(path, json.dumps(record, separators=(",", ":")).encode())
+        return path
+
+    def read(self, run_key: str) -> dict[str, Any] | None:
+        """The record with key ``run_key``, or None if there is none (or it is not a valid record:
+        such a file is treated as pending and overwritten by the next run)."""
+        try:
+            record = json.loads(self.path(run_key).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if (
+            not isinstance(record, dict)
+            or record.get("run_key") != run_key
+            or record.get("status") not in ("done", "failed")
+        ):
+            return None
+        return record
+
+    def read_many(self, run_keys: Iterable[str]) -> dict[str, dict[str, Any]]:
+        """Records of the given keys that exist, by key."""
+        found = {}
+        for key in run_keys:
+            record = self.read(key)
+            if record is not None:
+                found[key] = record
+        return found
+
+    def keys(self) -> list[str]:
+        """Keys of all stored records, sorted."""
+        if not self.runs_dir.is_dir():
+            return []
+        return sorted(p.stem for p in self.runs_dir.glob("*.json") if not p.name.startswith("."))
+
+    def remove_stale_temporaries(self) -> int:
+        """Delete ``.tmp`` files left by killed writers (call only while holding the lock)."""
+        removed = 0
+        for folder in (self.runs_dir, self.data_dir):
+            if folder.is_dir():
+                for tmp in folder.glob(".*.tmp"):
+                    tmp.unlink(missing_ok=True)
+                    removed += 1
+        return removed
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold the store's write lock (released by the OS even if the process is killed).
+
+        Raises
+        ------
+        StoreBusyError
+            If another process holds it.
+        """
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.runs_dir / ".lock", "w") as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise StoreBusyError(
+                    f"another `ratheal grid run` is writing to {self.root}; wait for it or use "
+                    "another --store"
+                ) from None
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
