@@ -105,15 +105,14 @@ def element_matrices(geom: ElementGeometry) -> tuple[np.ndarray, np.ndarray]:
     """
     g, w = geom.gradients, geom.weights
     n_el, n_qp = w.shape
-    a_mat = np.zeros((n_el, 10, 3, 10, 3))
-    b_mat = np.zeros((n_el, 10, 3, 10, 3))
-    eye = np.eye(3)[None, None, :, None, :]
-    for q in range(n_qp):  # one quadrature point at a time keeps memory at one output size
-        gq = g[:, q] * np.sqrt(w[:, q])[:, None, None]  # (e, 10, 3)
-        outer = gq[:, :, :, None, None] * gq[:, None, None, :, :]  # [e, a, i, b, j]
-        a_mat += outer
-        b_mat += outer.transpose(0, 1, 4, 3, 2)  # g[a,j] g[b,i]
-        b_mat += np.einsum("eak,ebk->eab", gq, gq)[:, :, None, :, None] * eye
+    # A = Gᵀ W G as one batched matrix product over elements, G[e] of shape (n_qp, 30).
+    weighted = (g * w[:, :, None, None]).reshape(n_el, n_qp, 30)
+    a_mat = np.matmul(weighted.transpose(0, 2, 1), g.reshape(n_el, n_qp, 30))
+    a_mat = a_mat.reshape(n_el, 10, 3, 10, 3)
+    # B[a i, b j] = δ_ij Σ_k A[a k, b k] + A[a j, b i]
+    dot = np.einsum("eakbk->eab", a_mat)
+    b_mat = a_mat.transpose(0, 1, 4, 3, 2) + dot[:, :, None, :, None] * np.eye(3)[None, None, :,
+                                                                                  None, :]
     return a_mat.reshape(n_el, 30, 30), b_mat.reshape(n_el, 30, 30)
 
 

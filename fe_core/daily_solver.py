@@ -59,17 +59,22 @@ class DailySolver:
         self._history: list[np.ndarray] = []
         self._needs_factorization = True
         self._applications = 0
+        values, vectors = np.linalg.eigh(fixator.stiffness)
+        keep = values > 1e-10 * values.max()
+        self._fixator_modes = (values[keep], vectors[:, keep])
 
     def _factorize(self, matrix: sp.csr_matrix, day: int) -> None:
         self.solver.factorize(matrix)
+        # The fixator block F (24 x 24, on the pin reference points) has rank 18 (its null
+        # space is the frame's rigid-body motion): F = V Λ Vᵀ with U = P V,
+        # (K + U Λ Uᵀ)⁻¹ = K⁻¹ − Z (Λ⁻¹ + Uᵀ Z)⁻¹ Zᵀ, Z = K⁻¹ U.
         dofs = self.fixator.dofs
-        selector = np.zeros((matrix.shape[0], dofs.size))
-        selector[dofs, np.arange(dofs.size)] = 1.0
-        z = self.solver.solve(selector).reshape(matrix.shape[0], dofs.size)
-        # (K + P F P^T)^-1 = K^-1 - Z (I + F P^T Z)^-1 F P^T K^-1
-        small = np.linalg.solve(np.eye(dofs.size) + self.fixator.stiffness @ z[dofs],
-                                self.fixator.stiffness)
-        self._woodbury = (z, small)
+        values, vectors = self._fixator_modes
+        u = np.zeros((matrix.shape[0], values.size))
+        u[dofs] = vectors
+        z = self.solver.solve(u).reshape(matrix.shape[0], values.size)
+        small = np.linalg.inv(np.diag(1.0 / values) + vectors.T @ z[dofs])
+        self._woodbury = (z, small @ vectors.T)
         self.stats.factorizations += 1
         self.stats.factorization_days.append(day)
         self._needs_factorization = False
@@ -113,7 +118,9 @@ class DailySolver:
         if self._needs_factorization:
             self._factorize(matrix, day)
             self._applications = 0
-        x = self._start(matrix, rhs)
+            x = np.zeros_like(rhs)  # the fresh factor solves exactly in one step
+        else:
+            x = self._start(matrix, rhs)
         x, iterations, applications, converged = self._cg(matrix, rhs, x)
         if not converged:
             self._factorize(matrix, day)
@@ -134,7 +141,7 @@ class DailySolver:
         """Conjugate gradients, one independent recursion per column; converged columns drop
         out of the (multi-right-hand-side) preconditioner solves."""
         tol = self._tolerances(rhs.shape[1]) * np.maximum(np.linalg.norm(rhs, axis=0), 1e-300)
-        r = rhs - self._apply(matrix, x)
+        r = rhs - self._apply(matrix, x) if np.any(x) else rhs.copy()
         active = np.linalg.norm(r, axis=0) > tol
         applications = 0
         if not active.any():

@@ -215,10 +215,11 @@ class NumericsSettings:
     rtol_load: float = 1e-6
     rtol_bending: float = 1e-6
     #: Renew the reused factorization once this many preconditioner applications (one per
-    #: right-hand side and CG iteration) have accumulated since the last one. A
-    #: factorization costs about as much as 30 single substitutions at the default mesh, so
-    #: this "ski-rental" rule stays within twice the best possible schedule.
-    refactor_after_applications: int = 30
+    #: right-hand side and CG iteration) have accumulated since the last one; 0 renews it
+    #: every day. Tissue moduli change by up to ~3x a day (cubic rule, 7 %/day), so a day-old
+    #: factor needs ~15 CG iterations; measured, a fresh factor every day is as fast and
+    #: exact (docs/PERFORMANCE.md).
+    refactor_after_applications: int = 0
     #: Give up CG (and re-factorize) after this many iterations.
     max_iterations: int = 60
 

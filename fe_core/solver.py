@@ -10,6 +10,8 @@ Every solver has ``factorize(K)`` and ``solve(b)`` (b may hold several right-han
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -32,15 +34,34 @@ class LinearSolver:
         raise NotImplementedError
 
 
+@functools.cache
+def _pardiso_template():
+    from pypardiso import PyPardisoSolver
+
+    return PyPardisoSolver(mtype=2)
+
+
+def _new_pardiso():
+    """A fresh PARDISO handle. pypardiso searches the file system for the MKL library in
+    every constructor (about a second); the library is located once and shared."""
+    from pypardiso import PyPardisoSolver
+
+    template = _pardiso_template()
+    solver = object.__new__(PyPardisoSolver)
+    solver.__dict__.update(template.__dict__)
+    solver.pt = np.zeros_like(template.pt)
+    solver.iparm = np.zeros_like(template.iparm)
+    solver.perm = np.zeros_like(template.perm)
+    return solver
+
+
 class PardisoCholesky(LinearSolver):
     """MKL PARDISO, real symmetric positive definite (Cholesky), analysis reused."""
 
     name = "pardiso"
 
     def __init__(self) -> None:
-        from pypardiso import PyPardisoSolver
-
-        self._solver = PyPardisoSolver(mtype=2)
+        self._solver = _new_pardiso()
         # iparm (1-based, MKL PARDISO reference): 1 = use these values, not defaults;
         # 2 = nested-dissection (METIS) ordering; 8 = no iterative refinement in the solve
         # phase (the defaults spend two extra substitutions per solve; callers that need more
