@@ -29,6 +29,7 @@ app = typer.Typer(
 #: Modules that define commands, imported by :func:`main` (and by tests via :func:`load_commands`).
 COMMAND_MODULES = [
     "ratheal.cli.bending_cmd",
+    "ratheal.cli.simulate_cmd",
     "ratheal.cli.grid_cmd",
     "ratheal.cli.predict_cmd",
 ]

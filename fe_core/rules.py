@@ -53,6 +53,7 @@ __all__ = [
     "distortional_strain_from_principal",
     "stimuli",
     "formation_masks",
+    "understimulated_mask",
     "update_concentrations",
 ]
 
@@ -294,6 +295,21 @@ def formation_masks(
     return cartilage, bone
 
 
+def understimulated_mask(
+    ev: ArrayLike, ed: ArrayLike, rules: RuleSettings | None = None
+) -> NDArray[np.bool_]:
+    """The "lazy zone" of bone: ev_bone_low ≤ εv ≤ ev_bone_high and εd < ed_bone_low.
+
+    There bone is resorbed with ``rules.understimulated_bone = "resorbed"`` (default, the
+    paper's reading) and kept unchanged with ``"maintained"`` (see
+    :func:`update_concentrations`). NaN strains give ``False``.
+    """
+    rules = RuleSettings() if rules is None else rules
+    ev = np.asarray(ev, dtype=float)
+    ed = np.asarray(ed, dtype=float)
+    return (ev >= rules.ev_bone_low) & (ev <= rules.ev_bone_high) & (ed < rules.ed_bone_low)
+
+
 def update_concentrations(
     c_bone: ArrayLike,
     c_cart: ArrayLike,
@@ -332,7 +348,10 @@ def update_concentrations(
        a resorbed concentration drops by ``r``, not below 0. With ``resorption =
        "outside_own_window"`` (default) bone is resorbed outside the bone window and cartilage
        outside the cartilage window; with ``"outside_all_windows"`` a tissue is resorbed only
-       where neither window holds.
+       where neither window holds. With ``understimulated_bone = "maintained"`` bone in the
+       lazy zone (:func:`understimulated_mask`: bone εv range, εd below ed_bone_low) is not
+       resorbed (nor formed); the default ``"resorbed"`` resorbs it like anywhere outside the
+       bone window.
     2. **Bone formation** where the bone window holds: ``c_bone += min(r, 1 − c_bone)``. With
        ``competition = "bone_replaces_cartilage"`` (default [assume], endochondral ossification)
        the room comes from connective tissue first and the rest from cartilage; with
@@ -376,6 +395,10 @@ def update_concentrations(
         bone_resorbed = cart_resorbed = ~(bone_forms | cart_forms)
     else:
         raise RathealError(f"unknown resorption mode {rules.resorption!r}")
+    if rules.understimulated_bone == "maintained":
+        bone_resorbed = bone_resorbed & ~understimulated_mask(ev, ed, rules)
+    elif rules.understimulated_bone != "resorbed":
+        raise RathealError(f"unknown understimulated_bone mode {rules.understimulated_bone!r}")
     cb = np.where(bone_resorbed, np.maximum(cb - rate, 0.0), cb)
     cc = np.where(cart_resorbed, np.maximum(cc - rate, 0.0), cc)
 

@@ -30,7 +30,11 @@ __all__ = [
     "RuleSettings",
     "NumericsSettings",
     "RAT_THRESHOLDS",
+    "PAPER_RAT_THRESHOLDS",
+    "threshold_preset",
     "SHEEP_THRESHOLDS",
+    "PAPER_RAT_THRESHOLDS",
+    "paper_rat_settings",
     "ModelSettings",
     "settings_hash",
     "settings_to_dict",
@@ -184,6 +188,13 @@ class RuleSettings:
     #: the cartilage window. "outside_all_windows" [assume, alternative]: a tissue is resorbed
     #: only where neither tissue forms.
     resorption: Literal["outside_own_window", "outside_all_windows"] = "outside_own_window"
+    #: What happens to bone in the "lazy zone" below the lower distortional limit, i.e. where
+    #: ev_bone_low ≤ εv ≤ ev_bone_high and εd < ed_bone_low (1000 µε). "resorbed" [paper
+    #: reading: outside the bone window, and the Discussion's "mechanical understimulation"]:
+    #: resorbed like anywhere outside the bone window. "maintained" [assume, alternative; a
+    #: Frost-mechanostat maintenance reading]: neither formed nor resorbed there. Cartilage is
+    #: treated the same in both modes.
+    understimulated_bone: Literal["resorbed", "maintained"] = "resorbed"
 
     @property
     def ev_bone_low(self) -> float:
@@ -198,10 +209,33 @@ class RuleSettings:
 
 #: Calibrated rat thresholds [paper].
 RAT_THRESHOLDS = RuleSettings()
+#: The paper's calibrated rat thresholds, unchanged [paper]; kept as a preset whatever the
+#: defaults are (see docs/CALIBRATION.md).
+PAPER_RAT_THRESHOLDS = RuleSettings(
+    ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29
+)
 #: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
 SHEEP_THRESHOLDS = RuleSettings(
     ev_cart_low=-0.05, ev_cart_high=-0.0085, ed_cart_high=0.16, ed_bone_high=0.07
 )
+
+
+#: The rat thresholds exactly as published [paper]; kept as a preset even if the defaults
+#: (``RAT_THRESHOLDS``) are changed by our own calibration (docs/CALIBRATION.md).
+PAPER_RAT_THRESHOLDS = RuleSettings(
+    ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29
+)
+
+
+def threshold_preset(name: str) -> RuleSettings:
+    """Rule settings by preset name: ``rat`` (defaults), ``paper-rat`` or ``sheep``."""
+    presets = {"rat": RAT_THRESHOLDS, "paper-rat": PAPER_RAT_THRESHOLDS,
+               "sheep": SHEEP_THRESHOLDS}
+    if name not in presets:
+        from ratheal.fe_core.errors import InputError
+
+        raise InputError(f"unknown thresholds {name!r}; choose rat, paper-rat or sheep")
+    return presets[name]
 
 
 @dataclass(frozen=True)
@@ -252,3 +286,11 @@ def settings_hash(settings: Any) -> str:
     """Stable SHA-256 (hex, 16 chars) of a settings dataclass, independent of dict order."""
     text = json.dumps(settings_to_dict(settings), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def paper_rat_settings(settings: ModelSettings | None = None) -> ModelSettings:
+    """``settings`` (default: ``ModelSettings()``) with the paper's rat thresholds and the
+    project's original (pre-calibration) assumptions for every setting the calibration of
+    docs/CALIBRATION.md changed. The mesh, days, fixator and numerics are kept."""
+    settings = ModelSettings() if settings is None else settings
+    return settings.replace(rules=PAPER_RAT_THRESHOLDS)

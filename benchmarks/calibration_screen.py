@@ -1,0 +1,331 @@
+"""Calibration screen of the healing model against the paper's calibration outcomes.
+
+Reproduces the tables of ``docs/CALIBRATION.md``. Each *screen* is a list of named settings
+variants; every variant is simulated for the calibration scenarios of the paper (400 g rats,
+1 mm gap; rigid Kax = 102 N/mm and flexible Kax = 30 N/mm) and reported as Kc (% of intact) at
+days 14/21/35/42/56/84, the day Kc first reaches 90 %, the gap tissue at day 35, and a score.
+
+Targets (Wehner et al. 2014, PLoS One 9:e115695; MODEL.md §3 and issue 3):
+
+- rigid: bridged, Kc ≥ 80 % at day 35;
+- flexible: 14 % ≤ Kc ≤ 36 % at day 35 (ex vivo 25 ± 11 %), cartilage and connective tissue
+  left in the gap, Kc ≥ 90 % by day 84.
+
+Score [like the paper's: mean |Kc_sim − Kc_target| over the target days, in % of intact]: the
+mean of max(0, 80 − Kc_rigid(35)), |Kc_flex(35) − 25| and max(0, 90 − Kc_flex(84)). A variant
+"passes" when all targets hold (bridged = gap bone fraction ≥ 0.5 at day 35 [assume]).
+
+Results are cached per run (``--cache``; JSON keyed by the settings hash and scenario), so a
+table re-renders without re-running. Runs go to ``--jobs`` loky workers, each started with
+MKL/OMP/OPENBLAS_NUM_THREADS = ``--threads`` (set before numpy is imported in the worker);
+``--jobs 1`` runs in this process.
+
+Usage::
+
+    python benchmarks/calibration_screen.py --screen drivers            # one-at-a-time screen
+    python benchmarks/calibration_screen.py --screen lhs --designs 24   # threshold LHS
+    python benchmarks/calibration_screen.py --screen chosen --resolution default
+    python benchmarks/calibration_screen.py --screen trends
+    python benchmarks/calibration_screen.py --timing                    # loky 2x1 vs 1x2 threads
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+TABLE_DAYS = (14, 21, 35, 42, 56, 84)
+RIGID = (400.0, 102.0, 1.0)
+FLEXIBLE = (400.0, 30.0, 1.0)
+TREND_SCENARIOS = {
+    "gap 0.5": (400.0, 30.0, 0.5),
+    "gap 1 (ref)": (400.0, 30.0, 1.0),
+    "gap 2": (400.0, 30.0, 2.0),
+    "Kax 119": (400.0, 119.0, 1.0),
+    "Kax 10": (400.0, 10.0, 1.0),
+    "BW 250": (250.0, 30.0, 1.0),
+    "BW 550": (550.0, 30.0, 1.0),
+}
+DEFAULT_CACHE = Path(__file__).parent / "results" / "calibration"
+
+
+# --- variants -------------------------------------------------------------------------------
+def _base(resolution: str, days: int, base: str = "current"):
+    from ratheal.fe_core.settings import MeshSettings, ModelSettings
+
+    settings = ModelSettings(mesh=MeshSettings(resolution), days=days)
+    if base == "paper":
+        from ratheal.fe_core.settings import paper_rat_settings
+
+        settings = paper_rat_settings(settings)
+    return settings
+
+
+def _rules(s, **kw):
+    return s.replace(rules=dataclasses.replace(s.rules, **kw))
+
+
+def _mat(s, **kw):
+    return s.replace(materials=dataclasses.replace(s.materials, **kw))
+
+
+def _geo(s, **kw):
+    return s.replace(geometry=dataclasses.replace(s.geometry, **kw))
+
+
+def _load(s, **kw):
+    return s.replace(load=dataclasses.replace(s.load, **kw))
+
+
+def driver_variants(s) -> dict[str, Any]:
+    """One-at-a-time changes from ``s`` (the paper's thresholds with our assumptions)."""
+    from ratheal.fe_core.settings import SHEEP_THRESHOLDS, TissueProperties
+
+    sheep = {f: getattr(SHEEP_THRESHOLDS, f) for f in
+             ("ev_cart_low", "ev_cart_high", "ed_cart_high", "ed_bone_high")}
+    return {
+        "paper thresholds, current assumptions": s,
+        "resorption = outside_all_windows": _rules(s, resorption="outside_all_windows"),
+        "understimulated_bone = maintained": _rules(s, understimulated_bone="maintained"),
+        "volumetric = mean (εv/3)": _rules(s, volumetric_definition="mean"),
+        "distortional = von_mises": _rules(s, distortional_definition="von_mises"),
+        "competition = clip": _rules(s, competition="clip"),
+        "modulus_rule = linear": _mat(s, modulus_rule="linear"),
+        "ν_cartilage = 0.45": _mat(s, cartilage=TissueProperties(5.0, 0.45)),
+        "healing semi-axis base 3 mm": _geo(s, healing_semi_axis_base_mm=3.0),
+        "healing semi-axis base 7 mm": _geo(s, healing_semi_axis_base_mm=7.0),
+        "load: + bending moment 10 BW·mm": _load(s, moment_x_bw_mm=10.0),
+        "load: + shear 1 BW": _load(s, shear_x_bw=1.0),
+        "sheep thresholds": _rules(s, **sheep),
+    }
+
+
+def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
+    """Latin hypercube of the four calibrated thresholds around the paper's rat values."""
+    import numpy as np
+    from scipy.stats import qmc
+
+    bounds = {  # [assume] ranges: roughly ±40 % around the paper's rat values
+        "ev_cart_low": (-0.075, -0.035),
+        "ev_cart_high": (-0.018, -0.006),
+        "ed_cart_high": (0.14, 0.32),
+        "ed_bone_high": (0.10, 0.40),
+    }
+    sample = qmc.LatinHypercube(d=len(bounds), seed=seed).random(designs)
+    lo = np.array([b[0] for b in bounds.values()])
+    hi = np.array([b[1] for b in bounds.values()])
+    values = lo + sample * (hi - lo)
+    out = {}
+    for i, row in enumerate(values):
+        kw = {k: float(round(v, 4)) for k, v in zip(bounds, row, strict=True)}
+        name = (f"LHS {i:02d}: {100 * kw['ev_cart_low']:.2f}/{100 * kw['ev_cart_high']:.2f}/"
+                f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %")
+        out[name] = _rules(s, **kw)
+    return out
+
+
+# --- running --------------------------------------------------------------------------------
+def _key(settings, scenario) -> str:
+    from ratheal.fe_core.settings import settings_hash
+
+    return f"{settings_hash(settings)}_{scenario[0]:g}_{scenario[1]:g}_{scenario[2]:g}"
+
+
+def _run_one(settings, scenario, cache: str) -> dict[str, Any]:
+    """Simulate one scenario (in a worker) and cache a compact record."""
+    from ratheal.fe_core import Scenario, simulate
+
+    path = Path(cache) / f"{_key(settings, scenario)}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    t0 = time.perf_counter()
+    res = simulate(Scenario(*scenario), settings)
+    rec = {
+        "scenario": list(scenario),
+        "kc": res.kc_percent,
+        "kc_by_axis": res.kc_by_axis,
+        "fractions": res.fractions,
+        "initial_ifm_mm": res.initial_ifm_mm,
+        "day90": res.day_of_kc(90.0),
+        "wall_seconds": time.perf_counter() - t0,
+        "threads": os.environ.get("MKL_NUM_THREADS"),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rec))
+    return rec
+
+
+def run_all(jobs_list: list[tuple[Any, tuple]], jobs: int, threads: int, cache: Path):
+    """Run (settings, scenario) pairs; return their records in order."""
+    cache.mkdir(parents=True, exist_ok=True)
+    todo = [(s, sc) for s, sc in jobs_list if not (cache / f"{_key(s, sc)}.json").exists()]
+    print(f"{len(jobs_list)} runs, {len(todo)} to compute", file=sys.stderr)
+    if todo and jobs > 1:
+        from joblib.externals.loky import get_reusable_executor
+
+        env = {v: str(threads) for v in ("MKL_NUM_THREADS", "OMP_NUM_THREADS",
+                                          "OPENBLAS_NUM_THREADS")}
+        ex = get_reusable_executor(max_workers=jobs, env=env, reuse=False)
+        futures = [ex.submit(_run_one, s, sc, str(cache)) for s, sc in todo]
+        for i, f in enumerate(futures):
+            f.result()
+            print(f"  done {i + 1}/{len(todo)}", file=sys.stderr)
+    else:
+        for i, (s, sc) in enumerate(todo):
+            _run_one(s, sc, str(cache))
+            print(f"  done {i + 1}/{len(todo)}", file=sys.stderr)
+    return [_run_one(s, sc, str(cache)) for s, sc in jobs_list]
+
+
+# --- scoring and tables ---------------------------------------------------------------------
+def _kc(rec, day):
+    kc = rec["kc"]
+    return kc[day] if day < len(kc) else float("nan")
+
+
+def _gap(rec, day):
+    f = rec["fractions"]["gap"]
+    if day >= len(f["bone"]):
+        return None
+    return f["bone"][day], f["cartilage"][day], f["connective"][day]
+
+
+def evaluate(rigid, flex) -> dict[str, Any]:
+    """Score and pass/fail of one variant from its rigid and flexible records."""
+    r35, f35, f84 = _kc(rigid, 35), _kc(flex, 35), _kc(flex, 84)
+    gr, gf = _gap(rigid, 35), _gap(flex, 35)
+    checks = {
+        "rigid Kc35 >= 80": r35 >= 80,
+        "rigid bridged": gr is not None and gr[0] >= 0.5,
+        "flex 14 <= Kc35 <= 36": 14 <= f35 <= 36,
+        "flex gap cart+conn": gf is not None and gf[1] > 0.01 and gf[2] > 0.01,
+        "flex Kc84 >= 90": f84 >= 90,
+    }
+    score = (max(0.0, 80 - r35) + abs(f35 - 25) + max(0.0, 90 - f84)) / 3
+    return {"score": score, "passes": all(checks.values()), "checks": checks}
+
+
+def _fmt_day(d):
+    return "—" if d is None else f"{d:.1f}"
+
+
+def _fmt_gap(g):
+    return "—" if g is None else f"{g[0]:.2f}/{g[1]:.2f}/{g[2]:.2f}"
+
+
+def table(names, records, days) -> str:
+    lines = ["| setting | fixation | " + " | ".join(f"Kc d{d}" for d in days)
+             + " | peak (day) | d90 | gap d35 b/c/ct | IFM0 mm | score | pass |",
+             "|---" * (len(days) + 8) + "|"]
+    for name, (rig, flx) in zip(names, records, strict=True):
+        ev = evaluate(rig, flx)
+        for label, rec in (("rigid", rig), ("flexible", flx)):
+            kc = rec["kc"]
+            peak = max(range(len(kc)), key=kc.__getitem__)
+            cells = [f"{_kc(rec, d):.1f}" for d in days]
+            extra = ([f"{ev['score']:.1f}", "yes" if ev["passes"] else "no"]
+                     if label == "rigid" else ["", ""])
+            lines.append(f"| {name if label == 'rigid' else ''} | {label} | " + " | ".join(cells)
+                         + f" | {kc[peak]:.1f} ({peak}) | {_fmt_day(rec['day90'])} | "
+                         f"{_fmt_gap(_gap(rec, 35))} | {rec['initial_ifm_mm']:.3f} | "
+                         + " | ".join(extra) + " |")
+    return "\n".join(lines)
+
+
+def trend_table(records: dict[str, dict]) -> str:
+    days = TABLE_DAYS
+    lines = ["| scenario (BW g, Kax N/mm, gap mm) | " + " | ".join(f"Kc d{d}" for d in days)
+             + " | d90 | IFM0 mm |", "|---" * (len(days) + 3) + "|"]
+    for name, rec in records.items():
+        sc = rec["scenario"]
+        lines.append(f"| {name} ({sc[0]:g}, {sc[1]:g}, {sc[2]:g}) | "
+                     + " | ".join(f"{_kc(rec, d):.1f}" for d in days)
+                     + f" | {_fmt_day(rec['day90'])} | {rec['initial_ifm_mm']:.3f} |")
+    return "\n".join(lines)
+
+
+# --- screens --------------------------------------------------------------------------------
+SCREENS: dict[str, Callable] = {}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--screen", choices=("drivers", "lhs", "chosen", "trends", "custom"),
+                   default="drivers")
+    p.add_argument("--base", choices=("paper", "current"), default="paper",
+                   help="settings the screen varies: the paper's rat preset or the defaults")
+    p.add_argument("--resolution", default="coarse")
+    p.add_argument("--days", type=int, default=84)
+    p.add_argument("--designs", type=int, default=24, help="LHS designs")
+    p.add_argument("--seed", type=int, default=2014)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
+    p.add_argument("--only", nargs="*", help="variant names (drivers screen) to run")
+    p.add_argument("--timing", action="store_true",
+                   help="time 2 runs: loky 2 workers x 1 thread vs sequential x 2 threads")
+    p.add_argument("--json", type=Path, help="also write the records and scores here")
+    args = p.parse_args(argv)
+
+    if args.timing:
+        return _timing(args)
+    base = _base(args.resolution, args.days, args.base)
+    if args.screen == "trends":
+        names = list(TREND_SCENARIOS)
+        recs = run_all([(base, TREND_SCENARIOS[n]) for n in names], args.jobs, args.threads,
+                       args.cache)
+        print(trend_table(dict(zip(names, recs, strict=True))))
+        return 0
+    if args.screen == "drivers":
+        variants = driver_variants(base)
+    elif args.screen == "lhs":
+        variants = lhs_variants(base, args.designs, args.seed)
+    else:  # chosen / custom: the base settings only
+        variants = {f"{args.base} settings ({args.resolution})": base}
+    if args.only:
+        variants = {k: v for k, v in variants.items() if any(o in k for o in args.only)}
+    names = list(variants)
+    pairs = [(variants[n], sc) for n in names for sc in (RIGID, FLEXIBLE)]
+    recs = run_all(pairs, args.jobs, args.threads, args.cache)
+    grouped = [(recs[2 * i], recs[2 * i + 1]) for i in range(len(names))]
+    if args.screen == "lhs":
+        order = sorted(range(len(names)), key=lambda i: evaluate(*grouped[i])["score"])
+        names = [names[i] for i in order]
+        grouped = [grouped[i] for i in order]
+    print(table(names, grouped, [d for d in TABLE_DAYS if d <= args.days]))
+    if args.json:
+        args.json.write_text(json.dumps(
+            {n: {"rigid": r, "flexible": f, **evaluate(r, f)} for n, (r, f)
+             in zip(names, grouped, strict=True)}, default=str))
+    return 0
+
+
+def _timing(args) -> int:
+    """Wall time of two runs: 2 loky workers x 1 thread against sequential with 2 threads."""
+    import tempfile
+
+    base = _base(args.resolution, args.days, args.base)
+    pairs = [(base, RIGID), (base, FLEXIBLE)]
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        run_all(pairs, 2, 1, Path(d) / "a")
+        t_par = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as d:
+        os.environ.update({"MKL_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"})
+        t0 = time.perf_counter()
+        run_all(pairs, 1, 2, Path(d) / "b")
+        t_seq = time.perf_counter() - t0
+    print(f"{args.resolution}, {args.days} days, 2 runs: loky 2x1 thread {t_par:.1f} s, "
+          f"sequential 2 threads {t_seq:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,47 @@
+"""The fixator on the FE model: construct stiffness matched to the requested Kax."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ratheal.fe_core.bending import PROXIMAL
+from ratheal.fe_core.fixator import EMPTY_GAP_MODULUS_MPA, add_block, fixator_block
+from ratheal.fe_core.healing_loop import HealingModel
+from ratheal.fe_core.scenario import Scenario
+from ratheal.fe_core.settings import MeshSettings, ModelSettings
+from ratheal.fe_core.solver import make_solver
+
+COARSE = ModelSettings(mesh=MeshSettings("coarse"))
+
+
+@pytest.mark.parametrize("kax", [10.0, 30.0, 102.0])
+def test_fe_construct_stiffness_matches_requested_kax(kax):
+    model = HealingModel(Scenario(400.0, kax, 1.0), COARSE)
+    solution = model.match_fixator()
+    # independent check: assemble the construct at the solved offset and solve directly
+    n_heal = int(model.healing.sum())
+    youngs, poisson = model.properties(np.zeros(n_heal), np.zeros(n_heal))
+    youngs[model.healing] = EMPTY_GAP_MODULUS_MPA
+    matrix = model.operator.matrix(youngs, poisson)
+    block = fixator_block(model.settings.fixator, solution.offset_mm, model.space,
+                          model.attach_x_mm)
+    add_block(matrix, block.dofs, block.stiffness)
+    solver = make_solver()
+    solver.factorize(matrix)
+    load = np.zeros(model.space.n_reduced)
+    load[model.space.reference_dofs(PROXIMAL)[2]] = -6 * Scenario(400.0, kax, 1.0).bodyweight_n
+    u = solver.solve(load)
+    ifm = abs(model.ifm_row @ u)
+    kax_fe = abs(load).sum() / ifm
+    assert kax_fe == pytest.approx(kax, rel=0.01)
+    # with an empty gap the day-0 IFM is the paper's 6 BW / Kax
+    assert ifm == pytest.approx(Scenario(400.0, kax, 1.0).initial_ifm_mm, rel=0.01)
+    # the bone is not rigid, so the FE offset is shorter than the rigid-bone beam estimate
+    assert solution.offset_mm < solution.beam_estimate_offset_mm
+
+
+def test_stiffer_fixator_needs_shorter_pins():
+    offsets = [HealingModel(Scenario(400.0, k, 1.0), COARSE).match_fixator().offset_mm
+               for k in (10.0, 102.0)]
+    assert offsets[0] > offsets[1]

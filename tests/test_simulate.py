@@ -1,0 +1,102 @@
+"""The daily loop and `ratheal simulate`: determinism, outputs, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import meshio
+import numpy as np
+import pytest
+
+from ratheal.fe_core import Scenario, simulate
+from ratheal.fe_core.errors import InputError
+from ratheal.fe_core.settings import MeshSettings, ModelSettings
+
+SHORT = ModelSettings(mesh=MeshSettings("coarse"), days=3)
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return simulate(Scenario(400.0, 30.0, 1.0), SHORT)
+
+
+def test_same_inputs_give_identical_curves(short_run):
+    again = simulate(Scenario(400.0, 30.0, 1.0), SHORT)
+    assert again.kc_percent == short_run.kc_percent
+    assert again.fractions == short_run.fractions
+    assert again.ifm_mm == short_run.ifm_mm
+
+
+def test_result_shape_and_provenance(short_run):
+    r = short_run
+    assert r.days == [0, 1, 2, 3]
+    assert len(r.kc_percent) == 4 and len(r.kc_by_axis["x"]) == 4
+    assert set(r.fractions) == {"periosteal", "gap", "endosteal"}
+    for region in r.fractions.values():
+        total = np.add(np.add(region["bone"], region["cartilage"]), region["connective"])
+        assert np.allclose(total, 1.0)
+    assert r.fractions["gap"]["connective"][0] == 1.0  # starts as connective tissue
+    assert r.kc_percent[0] < 5.0  # a soft callus at day 0
+    assert r.initial_ifs == pytest.approx(r.initial_ifm_mm / 1.0)
+    p = r.provenance
+    for key in ("model_version", "settings_hash", "code_revision", "versions", "wall_seconds"):
+        assert key in p
+    json.dumps(r.to_dict())  # JSON-ready
+
+
+def test_bad_inputs_raise_input_errors():
+    for bad in [(0, 30, 1), (-400, 30, 1), (400, float("nan"), 1), (400, 30, 0)]:
+        with pytest.raises(InputError):
+            Scenario(*bad)
+    with pytest.raises(InputError):
+        simulate(Scenario(400, 30, 1), SHORT.replace(days=0))
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    code = "from ratheal.cli.app import main; main()"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--bodyweight", "0", "--kax", "30", "--gap", "1"],
+        ["--bodyweight", "400", "--kax", "-3", "--gap", "1"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "nan"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "0"],
+        ["--bodyweight", "abc", "--kax", "30", "--gap", "1"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
+    ],
+)
+def test_cli_bad_input_is_one_line_and_exit_2(args):
+    done = run_cli("simulate", *args)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert done.stdout == ""
+
+
+def test_cli_outputs_json_csv_vtu_plot_and_warns_outside_range(tmp_path):
+    out = tmp_path / "run.json"
+    vtu = tmp_path / "series"
+    plot = tmp_path / "kc.png"
+    done = run_cli("simulate", "--bodyweight", "600", "--kax", "30", "--gap", "1", "--days",
+                   "1", "--resolution", "coarse", "--format", "json", "--out", str(out),
+                   "--vtu", str(vtu), "--plot", str(plot), "-q")
+    assert done.returncode == 0, done.stderr
+    assert "warning: bodyweight_g=600 outside [250, 550]" in done.stderr
+    data = json.loads(out.read_text())
+    assert data["in_validity_range"] is False
+    assert len(data["kc_percent"]) == 2
+    assert (vtu / "healing.pvd").exists()
+    day1 = meshio.read(vtu / "day_001.vtu")
+    assert "c_bone" in day1.cell_data and "displacement" in day1.point_data
+    assert plot.stat().st_size > 10_000
+    csv_run = run_cli("simulate", "--bodyweight", "400", "--kax", "30", "--gap", "1", "--days",
+                      "1", "--resolution", "coarse", "--format", "csv", "-q")
+    assert csv_run.returncode == 0, csv_run.stderr
+    lines = csv_run.stdout.strip().splitlines()
+    assert lines[0].startswith("day,kc_percent,kc_x_percent")
+    assert len(lines) == 3
