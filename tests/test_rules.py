@@ -16,6 +16,7 @@ from ratheal.fe_core.rules import (
     principal_strains,
     stimuli,
     strain_from_voigt,
+    understimulated_mask,
     update_concentrations,
     volumetric_strain,
     volumetric_strain_from_principal,
@@ -304,3 +305,44 @@ def test_dt_scales_rate() -> None:
         np.zeros(1), np.zeros(1), np.zeros(1), np.full(1, 0.01), dt_days=2.0
     )
     np.testing.assert_allclose(cb, 0.14)
+
+
+# --- understimulated bone ("lazy zone") -------------------------------------------------------
+
+
+def test_understimulated_mask_is_bone_ev_range_below_ed_low() -> None:
+    r = RAT_THRESHOLDS
+    ev = np.array([0.0, 0.0, 0.0, -0.02, 0.02, r.ev_bone_low, r.ev_bone_high])
+    ed = np.array([0.0, 0.0009, 0.001, 0.0005, 0.0005, 0.0005, 0.0005])
+    expected = [True, True, False, False, False, True, True]
+    np.testing.assert_array_equal(understimulated_mask(ev, ed, r), expected)
+
+
+def test_understimulated_bone_resorbed_by_default() -> None:
+    assert RuleSettings().understimulated_bone == "resorbed"
+    cb, cc = update_concentrations(np.array([0.5]), np.array([0.2]), np.zeros(1),
+                                   np.full(1, 0.0005))
+    np.testing.assert_allclose(cb, 0.5 - RATE)
+    np.testing.assert_allclose(cc, 0.2 - RATE)  # εv = 0 is outside the cartilage window
+
+
+def test_understimulated_bone_maintained_variant() -> None:
+    rules = dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="maintained")
+    cb0 = np.array([0.5, 0.5, 0.5, 0.5])
+    cc0 = np.array([0.2, 0.2, 0.2, 0.2])
+    # lazy zone, bone window, far outside (tension), cartilage window
+    ev = np.array([0.0, 0.0, 0.05, -0.03])
+    ed = np.array([0.0005, 0.01, 0.0005, 0.01])
+    cb, cc = update_concentrations(cb0, cc0, ev, ed, rules)
+    base_b, base_c = update_concentrations(cb0, cc0, ev, ed, RAT_THRESHOLDS)
+    # only the lazy-zone element differs: bone kept, cartilage still resorbed
+    np.testing.assert_allclose(cb, [0.5, base_b[1], base_b[2], base_b[3]])
+    np.testing.assert_allclose(cc, base_c)
+    np.testing.assert_allclose(cc[0], 0.2 - RATE)
+    assert base_b[0] == pytest.approx(0.5 - RATE)
+
+
+def test_understimulated_mode_validated() -> None:
+    rules = dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="nonsense")
+    with pytest.raises(RathealError):
+        update_concentrations(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), rules)
