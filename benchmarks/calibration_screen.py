@@ -94,16 +94,16 @@ def driver_variants(s) -> dict[str, Any]:
         "paper thresholds, current assumptions": s,
         "resorption = outside_all_windows": _rules(s, resorption="outside_all_windows"),
         "understimulated_bone = maintained": _rules(s, understimulated_bone="maintained"),
+        "load: + bending moment 10 BW·mm": _load(s, moment_x_bw_mm=10.0),
         "volumetric = mean (εv/3)": _rules(s, volumetric_definition="mean"),
         "distortional = von_mises": _rules(s, distortional_definition="von_mises"),
-        "competition = clip": _rules(s, competition="clip"),
         "modulus_rule = linear": _mat(s, modulus_rule="linear"),
-        "ν_cartilage = 0.45": _mat(s, cartilage=TissueProperties(5.0, 0.45)),
-        "healing semi-axis base 3 mm": _geo(s, healing_semi_axis_base_mm=3.0),
         "healing semi-axis base 7 mm": _geo(s, healing_semi_axis_base_mm=7.0),
-        "load: + bending moment 10 BW·mm": _load(s, moment_x_bw_mm=10.0),
         "load: + shear 1 BW": _load(s, shear_x_bw=1.0),
         "sheep thresholds": _rules(s, **sheep),
+        "healing semi-axis base 3 mm": _geo(s, healing_semi_axis_base_mm=3.0),
+        "competition = clip": _rules(s, competition="clip"),
+        "ν_cartilage = 0.45": _mat(s, cartilage=TissueProperties(5.0, 0.45)),
     }
 
 
