@@ -23,10 +23,17 @@ MKL/OMP/OPENBLAS_NUM_THREADS = ``--threads`` (set before numpy is imported in th
 Usage::
 
     python benchmarks/calibration_screen.py --screen drivers            # one-at-a-time screen
+    python benchmarks/calibration_screen.py --screen load               # other load components
+    python benchmarks/calibration_screen.py --screen ifm                # day-0 IFM diagnostic
+    python benchmarks/calibration_screen.py --screen custom \
+        --variant "moment_x 60:load.moment_x_bw_mm=60"                  # named ad-hoc variants
     python benchmarks/calibration_screen.py --screen lhs --designs 24   # threshold LHS
-    python benchmarks/calibration_screen.py --screen chosen --resolution default
-    python benchmarks/calibration_screen.py --screen trends
-    python benchmarks/calibration_screen.py --timing                    # loky 2x1 vs 1x2 threads
+    python benchmarks/calibration_screen.py --screen chosen --base paper --resolution default
+    python benchmarks/calibration_screen.py --screen trends --base current
+    python benchmarks/calibration_screen.py --timing --days 20          # loky 2x1 vs 1x2 threads
+
+``--base paper`` (default) varies ``paper_rat_settings()``; ``--set section.field=value`` changes
+the base of any screen. docs/CALIBRATION.md lists the exact command of every table.
 """
 
 from __future__ import annotations
@@ -98,13 +105,23 @@ def driver_variants(s) -> dict[str, Any]:
         "volumetric = mean (εv/3)": _rules(s, volumetric_definition="mean"),
         "distortional = von_mises": _rules(s, distortional_definition="von_mises"),
         "modulus_rule = linear": _mat(s, modulus_rule="linear"),
-        "healing semi-axis base 7 mm": _geo(s, healing_semi_axis_base_mm=7.0),
+        "healing semi-axis base 6 mm": _geo(s, healing_semi_axis_base_mm=6.0),
         "load: + shear 1 BW": _load(s, shear_x_bw=1.0),
         "sheep thresholds": _rules(s, **sheep),
         "healing semi-axis base 3 mm": _geo(s, healing_semi_axis_base_mm=3.0),
         "competition = clip": _rules(s, competition="clip"),
         "ν_cartilage = 0.45": _mat(s, cartilage=TissueProperties(5.0, 0.45)),
     }
+
+
+def load_variants(s) -> dict[str, Any]:
+    """The load case's other components [assume zero by default; no source available]."""
+    out = {"paper thresholds, current assumptions": s}
+    for m in (10.0, 20.0, 40.0):
+        out[f"load: moment_y {m:g} BW·mm (fixator plane)"] = _load(s, moment_y_bw_mm=m)
+        out[f"load: moment_x {m:g} BW·mm (normal to it)"] = _load(s, moment_x_bw_mm=m)
+    out["load: shear_x 1 BW"] = _load(s, shear_x_bw=1.0)
+    return out
 
 
 def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
@@ -129,6 +146,19 @@ def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
                 f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %")
         out[name] = _rules(s, **kw)
     return out
+
+
+def apply_changes(s, changes: list[str]):
+    """Apply 'section.field=value' changes (value parsed as float, else kept as text)."""
+    for change in changes:
+        path, _, text = change.partition("=")
+        section, _, name = path.partition(".")
+        try:
+            value: Any = float(text)
+        except ValueError:
+            value = text
+        s = s.replace(**{section: dataclasses.replace(getattr(s, section), **{name: value})})
+    return s
 
 
 # --- running --------------------------------------------------------------------------------
@@ -257,8 +287,8 @@ SCREENS: dict[str, Callable] = {}
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--screen", choices=("drivers", "lhs", "chosen", "trends", "custom"),
-                   default="drivers")
+    p.add_argument("--screen", default="drivers", choices=(
+        "drivers", "load", "ifm", "lhs", "chosen", "trends", "custom"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
                    help="settings the screen varies: the paper's rat preset or the defaults")
     p.add_argument("--resolution", default="coarse")
@@ -269,6 +299,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     p.add_argument("--only", nargs="*", help="variant names (drivers screen) to run")
+    p.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="change the base settings, e.g. load.moment_x_bw_mm=40 "
+                        "rules.understimulated_bone=maintained; repeat --variant for several")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME:SETTINGS",
+                   help="custom screen: 'name:section.field=value,section.field=value'")
     p.add_argument("--timing", action="store_true",
                    help="time 2 runs: loky 2 workers x 1 thread vs sequential x 2 threads")
     p.add_argument("--json", type=Path, help="also write the records and scores here")
@@ -276,18 +311,27 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.timing:
         return _timing(args)
-    base = _base(args.resolution, args.days, args.base)
+    base = apply_changes(_base(args.resolution, args.days, args.base), args.set)
     if args.screen == "trends":
         names = list(TREND_SCENARIOS)
         recs = run_all([(base, TREND_SCENARIOS[n]) for n in names], args.jobs, args.threads,
                        args.cache)
         print(trend_table(dict(zip(names, recs, strict=True))))
         return 0
+    if args.screen == "ifm":
+        return _ifm_screen(args, base)
     if args.screen == "drivers":
         variants = driver_variants(base)
+    elif args.screen == "load":
+        variants = load_variants(base)
     elif args.screen == "lhs":
         variants = lhs_variants(base, args.designs, args.seed)
-    else:  # chosen / custom: the base settings only
+    elif args.screen == "custom":
+        variants = {}
+        for spec in args.variant:
+            name, _, changes = spec.partition(":")
+            variants[name] = apply_changes(base, [c for c in changes.split(",") if c])
+    else:  # chosen: the base settings only
         variants = {f"{args.base} settings ({args.resolution})": base}
     if args.only:
         variants = {k: v for k, v in variants.items() if any(o in k for o in args.only)}
@@ -304,6 +348,27 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(
             {n: {"rigid": r, "flexible": f, **evaluate(r, f)} for n, (r, f)
              in zip(names, grouped, strict=True)}, default=str))
+    return 0
+
+
+def _ifm_screen(args, base) -> int:
+    """Sensitivity: scale the axial load per scenario so that the FE day-0 IFM equals the
+    paper's 6·BW/Kax (the FE shares ~20-45 % of the load with the initial connective tissue).
+    A diagnostic of how much the load sharing matters, not a model setting."""
+    # the day-0 IFM depends neither on the rules nor on the horizon: reuse a cached full run
+    day0 = base if all((args.cache / f"{_key(base, sc)}.json").exists()
+                       for sc in (RIGID, FLEXIBLE)) else base.replace(days=1)
+    first = run_all([(day0, RIGID), (day0, FLEXIBLE)], args.jobs, args.threads, args.cache)
+    pairs = []
+    for rec, sc in zip(first, (RIGID, FLEXIBLE), strict=True):
+        nominal = 6 * sc[0] * 9.81e-3 / sc[1]
+        factor = nominal / rec["initial_ifm_mm"]
+        pairs.append((_load(base, axial_bw=round(base.load.axial_bw * factor, 3)), sc))
+        print(f"{sc}: FE IFM0 {rec['initial_ifm_mm']:.3f} mm, 6·BW/Kax {nominal:.3f} mm, "
+              f"axial load x{factor:.3f}", file=sys.stderr)
+    recs = run_all(pairs, args.jobs, args.threads, args.cache)
+    print(table(["axial load scaled to IFM0 = 6·BW/Kax"], [tuple(recs)],
+                [d for d in TABLE_DAYS if d <= args.days]))
     return 0
 
 

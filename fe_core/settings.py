@@ -33,7 +33,6 @@ __all__ = [
     "PAPER_RAT_THRESHOLDS",
     "threshold_preset",
     "SHEEP_THRESHOLDS",
-    "PAPER_RAT_THRESHOLDS",
     "paper_rat_settings",
     "ModelSettings",
     "settings_hash",
@@ -209,11 +208,6 @@ class RuleSettings:
 
 #: Calibrated rat thresholds [paper].
 RAT_THRESHOLDS = RuleSettings()
-#: The paper's calibrated rat thresholds, unchanged [paper]; kept as a preset whatever the
-#: defaults are (see docs/CALIBRATION.md).
-PAPER_RAT_THRESHOLDS = RuleSettings(
-    ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29
-)
 #: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
 SHEEP_THRESHOLDS = RuleSettings(
     ev_cart_low=-0.05, ev_cart_high=-0.0085, ed_cart_high=0.16, ed_bone_high=0.07
@@ -221,9 +215,13 @@ SHEEP_THRESHOLDS = RuleSettings(
 
 
 #: The rat thresholds exactly as published [paper]; kept as a preset even if the defaults
-#: (``RAT_THRESHOLDS``) are changed by our own calibration (docs/CALIBRATION.md).
+#: (``RAT_THRESHOLDS``) are changed by our own calibration (docs/CALIBRATION.md). Every rule
+#: field is spelled out, so a change of a RuleSettings default cannot move this preset.
 PAPER_RAT_THRESHOLDS = RuleSettings(
-    ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29
+    ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29,
+    ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
+    distortional_definition="octahedral", competition="bone_replaces_cartilage",
+    resorption="outside_own_window", understimulated_bone="resorbed",
 )
 
 
@@ -290,7 +288,16 @@ def settings_hash(settings: Any) -> str:
 
 def paper_rat_settings(settings: ModelSettings | None = None) -> ModelSettings:
     """``settings`` (default: ``ModelSettings()``) with the paper's rat thresholds and the
-    project's original (pre-calibration) assumptions for every setting the calibration of
-    docs/CALIBRATION.md changed. The mesh, days, fixator and numerics are kept."""
+    project's original, pre-calibration reading of every setting the calibration screen of
+    docs/CALIBRATION.md varies: axial-only load (the other five components zero), resorption
+    outside each tissue's own window including bone below εd,bone,low, trace/octahedral
+    stimuli, the cubic modulus rule and a healing semi-axis of 5 mm + gap/2. The mesh, days,
+    fixator and numerics of ``settings`` are kept."""
     settings = ModelSettings() if settings is None else settings
-    return settings.replace(rules=PAPER_RAT_THRESHOLDS)
+    return settings.replace(
+        rules=PAPER_RAT_THRESHOLDS,
+        load=LoadSettings(axial_bw=6.0, shear_x_bw=0.0, shear_y_bw=0.0, moment_x_bw_mm=0.0,
+                          moment_y_bw_mm=0.0, torque_bw_mm=0.0),
+        materials=dataclasses.replace(settings.materials, modulus_rule="cubic"),
+        geometry=dataclasses.replace(settings.geometry, healing_semi_axis_base_mm=5.0),
+    )

@@ -266,6 +266,7 @@ def test_overlap_edge_both_form_bone_first() -> None:
         dataclasses.replace(RAT_THRESHOLDS, resorption="outside_all_windows"),
         dataclasses.replace(RAT_THRESHOLDS, competition="clip", resorption="outside_all_windows"),
         dataclasses.replace(RAT_THRESHOLDS, volumetric_definition="mean"),
+        dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="maintained"),
     ],
 )
 def test_bounds_over_200_random_days(rules: RuleSettings) -> None:
@@ -346,3 +347,25 @@ def test_understimulated_mode_validated() -> None:
     rules = dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="nonsense")
     with pytest.raises(RathealError):
         update_concentrations(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), rules)
+
+
+def test_paper_rat_preset_keeps_the_paper_values() -> None:
+    from ratheal.fe_core.settings import (
+        PAPER_RAT_THRESHOLDS,
+        MeshSettings,
+        ModelSettings,
+        paper_rat_settings,
+    )
+
+    p = PAPER_RAT_THRESHOLDS
+    assert (p.ev_cart_low, p.ev_cart_high, p.ed_cart_high, p.ed_bone_high) == (
+        -0.053, -0.012, 0.23, 0.29)
+    assert (p.ed_cart_low, p.ed_bone_low, p.rate_per_day) == (0.0, 1000e-6, 0.07)
+    assert p.ev_bone_low == -0.012 and p.ev_bone_high == 0.012
+    assert p.understimulated_bone == "resorbed" and p.resorption == "outside_own_window"
+    s = paper_rat_settings(ModelSettings(mesh=MeshSettings("coarse"), days=7))
+    assert s.rules == p and s.mesh.resolution == "coarse" and s.days == 7
+    load = s.load
+    assert load.axial_bw == 6.0
+    assert (load.shear_x_bw, load.shear_y_bw, load.moment_x_bw_mm, load.moment_y_bw_mm,
+            load.torque_bw_mm) == (0.0,) * 5
