@@ -32,6 +32,10 @@ COMMAND_MODULES = [
     "ratheal.cli.simulate_cmd",
     "ratheal.cli.grid_cmd",
     "ratheal.cli.predict_cmd",
+    "ratheal.cli.retrain_cmd",
+    "ratheal.cli.models_cmd",
+    "ratheal.cli.calibrate_cmd",
+    "ratheal.cli.analysis_cmd",
 ]
 
 _state = {"debug": False}
@@ -79,28 +83,66 @@ def load_commands() -> typer.Typer:
     return app
 
 
+def _usage_error_line(exc: Exception) -> str:
+    """One line for a click/typer usage error: the message and where to find help."""
+    ctx = getattr(exc, "ctx", None)
+    message = " ".join(exc.format_message().split())
+    where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    return f"error: {message}{where}"
+
+
+def _click_kind(exc: BaseException) -> str | None:
+    """``"help"``, ``"usage"`` or ``"click"`` for click's exceptions, else None.
+
+    By class name, because typer may raise those of the click it vendors (``typer._click``)
+    rather than those of the ``click`` package.
+    """
+    names = {cls.__name__ for cls in type(exc).__mro__}
+    if "NoArgsIsHelpError" in names:
+        return "help"
+    if "UsageError" in names:
+        return "usage"
+    if "ClickException" in names and hasattr(exc, "format_message"):
+        return "click"
+    return None
+
+
 def main() -> None:
-    """Console-script entry point: run the app and map errors to exit codes."""
+    """Console-script entry point: run the app and map errors to exit codes.
+
+    Exit codes: 0 success, 1 runtime failure (:class:`~ratheal.fe_core.errors.RathealError` or
+    any unexpected exception), 2 bad usage or input (a click usage error or
+    :class:`~ratheal.fe_core.errors.InputError`). Errors are one ``error:`` line on stderr; with
+    ``--debug`` the traceback is shown instead.
+    """
     from ratheal.fe_core.errors import InputError, RathealError
 
     load_commands()
     debug = "--debug" in sys.argv[1:]
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except typer.Abort:
+    except (typer.Abort, KeyboardInterrupt):
         typer.echo("error: aborted", err=True)
         sys.exit(1)
     except Exception as exc:  # noqa: BLE001 - the one place that turns errors into exit codes
-        show = getattr(exc, "show", None)
-        if callable(show) and hasattr(exc, "exit_code"):  # click/typer usage errors
-            show()
-            sys.exit(2 if type(exc).__name__ != "ClickException" else exc.exit_code)
+        kind = _click_kind(exc)
+        if kind == "help":
+            exc.show()  # the command group's help, as click does
+            sys.exit(2)
+        if kind == "usage":
+            typer.echo(_usage_error_line(exc), err=True)
+            sys.exit(2)
+        if kind == "click":
+            typer.echo(f"error: {' '.join(exc.format_message().split())}", err=True)
+            sys.exit(getattr(exc, "exit_code", 1))
         if debug:
             raise
         code = 2 if isinstance(exc, InputError) else 1
-        kind = "error" if isinstance(exc, RathealError) else f"error ({type(exc).__name__})"
-        typer.echo(f"{kind}: {exc}", err=True)
+        label = "error" if isinstance(exc, RathealError) else f"error ({type(exc).__name__})"
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        typer.echo(f"{label}: {text}", err=True)
         sys.exit(code)
-    sys.exit(0)
+    # In non-standalone mode click returns the code of ``typer.Exit(code)`` instead of raising.
+    sys.exit(code if isinstance(code, int) else 0)

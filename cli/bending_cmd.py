@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.output import check_format, emit_json, emit_table
+from ratheal.cli.output import FormatOpt, check_format, emit_json, emit_record_csv, emit_table
 
 __all__ = ["bending_test"]
 
@@ -27,9 +27,7 @@ def bending_test(
                      "(overrides --resolution)."),
     ] = None,
     axis: Annotated[str, typer.Option(help="Deflection direction: x, y or both.")] = "both",
-    output_format: Annotated[
-        str, typer.Option("--format", help="Output format: table or json.")
-    ] = "table",
+    output_format: FormatOpt = "table",
     export: Annotated[
         Path | None, typer.Option(help="Write mesh and fields to this .vtu file (ParaView).")
     ] = None,
@@ -48,7 +46,7 @@ def bending_test(
     from ratheal.fe_core.models import run_bending_test
     from ratheal.fe_core.settings import MeshSettings, ModelSettings
 
-    check_format(output_format, ("table", "json"))
+    check_format(output_format)
     if model not in MATERIAL_MODELS:
         raise InputError(f"unknown model {model!r}; choose one of {', '.join(MATERIAL_MODELS)}")
     axes = {"x": ("x",), "y": ("y",), "both": ("x", "y")}.get(axis)
@@ -73,8 +71,12 @@ def bending_test(
             cell[f"strain_{a}"] = report.fields["strain"][a]
             point[f"displacement_{a}"] = report.fields["displacement"][a]
         write_vtu(export, report.mesh, cell, point)
-    if output_format == "json":
-        emit_json(report.to_dict() | ({"export": str(export)} if export else {}))
+    if output_format in ("json", "csv"):
+        data = report.to_dict() | ({"export": str(export)} if export else {})
+        if output_format == "json":
+            emit_json(data)
+        else:
+            emit_record_csv(data)
         return
     rows = [("model", report.model), ("resolution", report.resolution)]
     for a in axes:

@@ -12,6 +12,14 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from ratheal.cli.app import app
+from ratheal.cli.output import (
+    FormatOpt,
+    check_format,
+    emit_csv,
+    emit_json,
+    emit_record_csv,
+    warn,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ratheal.fe_core.settings import ModelSettings
@@ -110,6 +118,7 @@ def run(
         bool, typer.Option("--retry-failed", help="Run again the runs stored as failed.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
 ) -> None:
     """Run the scenarios of a design that are not stored yet, in parallel; store each at once.
@@ -130,6 +139,7 @@ def run(
     from ratheal.training_data.designs import resolve_design
     from ratheal.training_data.runner import BACKENDS, run_design
 
+    check_format(output_format)
     if backend not in BACKENDS:
         raise InputError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if scheduler is not None and backend != "dask":
@@ -150,18 +160,29 @@ def run(
         progress=not quiet,
     )
     state = summary.status
-    typer.echo(
-        f"{state.design}: {state.total} runs; this call: {summary.ran_done} done, "
-        f"{summary.ran_failed} failed, {summary.skipped} already stored; store: {state.done} done, "
-        f"{state.failed} failed, {state.pending} pending; table {state.table} "
-        f"({summary.wall_seconds:.1f} s)"
-    )
-    if state.failed:
+    record = {
+        "design": state.design,
+        "total": state.total,
+        "this_call": {"done": summary.ran_done, "failed": summary.ran_failed,
+                      "skipped": summary.skipped},
+        "store": {"done": state.done, "failed": state.failed, "pending": state.pending},
+        "table": str(state.table),
+        "wall_seconds": summary.wall_seconds,
+    }
+    if output_format == "json":
+        emit_json(record)
+    elif output_format == "csv":
+        emit_record_csv(record)
+    else:
         typer.echo(
-            f"warning: {state.failed} run(s) failed; see `ratheal grid status`, rerun with "
-            "--retry-failed",
-            err=True,
+            f"{state.design}: {state.total} runs; this call: {summary.ran_done} done, "
+            f"{summary.ran_failed} failed, {summary.skipped} already stored; store: "
+            f"{state.done} done, {state.failed} failed, {state.pending} pending; table "
+            f"{state.table} ({summary.wall_seconds:.1f} s)"
         )
+    if state.failed:
+        warn(f"{state.failed} run(s) failed; see `ratheal grid status`, rerun with "
+             "--retry-failed")
         raise typer.Exit(1)
 
 
@@ -171,6 +192,7 @@ def status(
     resolution: ResolutionOpt = "default",
     days: DaysOpt = None,
     store: StoreOpt = None,
+    output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
 ) -> None:
     """Count the runs of a design stored as done or failed, and those still pending.
@@ -180,15 +202,30 @@ def status(
     from ratheal.training_data.designs import resolve_design
     from ratheal.training_data.runner import grid_status
 
+    check_format(output_format)
     state = grid_status(
         resolve_design(design), _settings(resolution, days), store, _simulator(simulator)
     )
+    table = state.table
+    if output_format == "json":
+        emit_json({
+            "design": state.design, "total": state.total, "done": state.done,
+            "failed": state.failed, "pending": state.pending, "complete": state.complete,
+            "table": str(table), "table_exists": bool(table and table.exists()),
+            "failures": [{"run_key": k, "scenario": sc, "error": e}
+                         for k, sc, e in state.failures],
+        })
+        return
+    if output_format == "csv":
+        emit_csv(["run_key", "bodyweight_g", "kax_n_per_mm", "gap_mm", "error"],
+                 [[k, sc.get("bodyweight_g"), sc.get("kax_n_per_mm"), sc.get("gap_mm"), e]
+                  for k, sc, e in state.failures])
+        return
     done = "complete" if state.complete else "incomplete"
     typer.echo(
         f"{state.design}: {state.total} runs: {state.done} done, {state.failed} failed, "
         f"{state.pending} pending ({done})"
     )
-    table = state.table
     typer.echo(f"table: {table}" + ("" if table and table.exists() else " (not written yet)"))
     for key, scenario, error in state.failures[:20]:
         inputs = ", ".join(f"{k}={v:g}" for k, v in scenario.items())
@@ -207,6 +244,7 @@ def report(
     resolution: ResolutionOpt = "default",
     days: DaysOpt = None,
     store: StoreOpt = None,
+    output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
 ) -> None:
     """Fit fidelity and time to heal over BW × Kax for gaps 1 and 2 mm (the paper's Fig. 6).
@@ -220,6 +258,7 @@ def report(
     from ratheal.training_data.report import format_report, plot_time_to_heal
     from ratheal.training_data.runner import design_table
 
+    check_format(output_format)
     if plot is not None and plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise InputError(f"--plot must end in .png, .pdf or .svg, got {plot.name!r}")
     chosen = resolve_design(design)
@@ -230,9 +269,33 @@ def report(
             "run `ratheal grid run` first"
         )
     name = chosen.name if simulator is None else f"{chosen.name} [simulator {simulator}]"
-    typer.echo(format_report(frame, name))
-    if plot is not None:
-        typer.echo(f"plot: {plot_time_to_heal(frame, plot, title=f'design {name}')}")
+    written = plot_time_to_heal(frame, plot, title=f"design {name}") if plot else None
+    if output_format == "table":
+        typer.echo(format_report(frame, name))
+        if written is not None:
+            typer.echo(f"plot: {written}")
+        return
+    from ratheal.training_data.report import REPORT_GAPS_MM
+    from ratheal.training_data.store import fit_summary
+
+    rows = [
+        [r.run_key, r.bodyweight_g, r.kax_n_per_mm, r.gap_mm, r.status, r.a, r.b, r.t0,
+         r.fit_max_error, r.t_heal_days, bool(r.healed) if r.status == "done" else None]
+        for r in frame.itertuples(index=False)
+    ]
+    header = ["run_key", "bodyweight_g", "kax_n_per_mm", "gap_mm", "status", "a", "b", "t0",
+              "fit_max_error", "t_heal_days", "healed"]
+    if output_format == "csv":
+        emit_csv(header, rows)
+        return
+    emit_json({
+        "design": name,
+        "runs": len(frame),
+        "fit": fit_summary(frame),
+        "report_gaps_mm": list(REPORT_GAPS_MM),
+        "rows": [dict(zip(header, row, strict=True)) for row in rows],
+        "plot": None if written is None else str(written),
+    })
 
 
 @grid_app.command("designs")
@@ -241,6 +304,7 @@ def designs(
         Path | None,
         typer.Option("--out", help="Folder for train.csv and validation.csv (default: shipped)."),
     ] = None,
+    output_format: FormatOpt = "table",
 ) -> None:
     """Write the training grid and the Latin-hypercube validation design as CSV files.
 
@@ -248,5 +312,13 @@ def designs(
     """
     from ratheal.training_data.designs import read_design_csv, write_designs
 
-    for name, path in write_designs(out).items():
-        typer.echo(f"{name}: {len(read_design_csv(path))} scenarios -> {path}")
+    check_format(output_format)
+    written = {name: (path, len(read_design_csv(path)))
+               for name, path in write_designs(out).items()}
+    if output_format == "json":
+        emit_json({name: {"path": str(p), "scenarios": n} for name, (p, n) in written.items()})
+    elif output_format == "csv":
+        emit_csv(["design", "path", "scenarios"], [[k, str(p), n] for k, (p, n) in written.items()])
+    else:
+        for name, (path, n) in written.items():
+            typer.echo(f"{name}: {n} scenarios -> {path}")

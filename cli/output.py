@@ -1,21 +1,50 @@
-"""Shared output helpers for the commands: formats, JSON, tables, warnings on stderr."""
+"""Shared output helpers of the commands: formats, JSON, tables, CSV, warnings on stderr.
+
+Every command that prints results takes ``--format table|json|csv`` (:data:`FormatOpt`):
+``table`` is for people, ``json`` one JSON document (NaN and ±inf become null; the keys of each
+command are listed in ``docs/CLI.md`` and only ever added to), ``csv`` one header line and one
+line per row of the command's natural rows. Results go to stdout; progress, notes and warnings
+go to stderr.
+"""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import sys
-from typing import Any
+from collections.abc import Iterable, Sequence
+from typing import Annotated, Any
+
+import typer
 
 from ratheal.fe_core.errors import InputError
 
-__all__ = ["FORMATS", "check_format", "emit_json", "emit_table", "warn"]
+__all__ = [
+    "FORMATS",
+    "FormatOpt",
+    "check_format",
+    "emit_json",
+    "emit_table",
+    "emit_rows",
+    "emit_csv",
+    "emit_record_csv",
+    "flatten",
+    "warn",
+    "note",
+]
 
 FORMATS = ("table", "json", "csv")
 
+#: The ``--format`` option shared by the commands.
+FormatOpt = Annotated[
+    str,
+    typer.Option("--format", metavar="table|json|csv", help="Output format: table, json or csv."),
+]
+
 
 def check_format(value: str, allowed: tuple[str, ...] = FORMATS) -> str:
-    """Validate an output format name."""
+    """Validate an output format name (:class:`InputError`, exit code 2, if unknown)."""
     if value not in allowed:
         raise InputError(f"unknown format {value!r}; choose one of {', '.join(allowed)}")
     return value
@@ -25,15 +54,19 @@ def _clean(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {str(k): _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
+    if hasattr(value, "item") and callable(value.item) and getattr(value, "ndim", None) == 0:
+        return _clean(value.item())  # numpy scalars
+    if hasattr(value, "tolist") and callable(value.tolist):
+        return _clean(value.tolist())  # numpy arrays
     return value
 
 
-def emit_json(data: Any) -> None:
+def emit_json(data: Any, indent: int | None = 2) -> None:
     """Print ``data`` as JSON on stdout (NaN and inf become null)."""
-    sys.stdout.write(json.dumps(_clean(data), indent=2) + "\n")
+    sys.stdout.write(json.dumps(_clean(data), indent=indent, allow_nan=False) + "\n")
 
 
 def emit_table(rows: list[tuple[str, str]]) -> None:
@@ -43,6 +76,60 @@ def emit_table(rows: list[tuple[str, str]]) -> None:
         sys.stdout.write(f"{key:<{width}}  {value}\n")
 
 
+def _cell(value: Any) -> str:
+    value = _clean(value)
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (dict, list)):
+        return json.dumps(value, separators=(",", ":"))
+    return str(value)
+
+
+def emit_rows(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Print a table with aligned columns on stdout (values already formatted as text)."""
+    text = [[str(c) for c in header]] + [["" if c is None else str(c) for c in r] for r in rows]
+    widths = [max(len(r[j]) for r in text) for j in range(len(header))]
+    for row in text:
+        sys.stdout.write("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
+                         + "\n")
+
+
+def emit_csv(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Print CSV on stdout: a header line, then one line per row (None becomes empty)."""
+    writer = csv.writer(sys.stdout, lineterminator="\n")
+    writer.writerow(list(header))
+    for row in rows:
+        writer.writerow([_cell(v) for v in row])
+
+
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dicts as one level with dotted keys (lists stay values)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def emit_record_csv(record: dict[str, Any]) -> None:
+    """Print one record as CSV: its flattened keys as the header, its values as one line."""
+    flat = flatten(_clean(record))
+    emit_csv(list(flat), [list(flat.values())])
+
+
 def warn(message: str) -> None:
     """One warning line on stderr."""
     sys.stderr.write(f"warning: {message}\n")
+
+
+def note(message: str) -> None:
+    """One progress or information line on stderr."""
+    sys.stderr.write(f"{message}\n")
+    sys.stderr.flush()

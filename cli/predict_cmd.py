@@ -31,6 +31,32 @@ TABLE_STEP_DAYS = 7
 MAX_DAYS = 100_000
 
 
+ModelDirOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--model-dir", metavar="DIR",
+        help="Model store whose current model answers (default: $RATHEAL_HOME, else "
+             "$XDG_DATA_HOME/ratheal, else ~/.local/share/ratheal; the shipped model if the "
+             "store has none).",
+    ),
+]
+
+
+def _model_and_origin(model: Path | None, model_dir: Path | None):
+    """The surrogate to use and where it came from: --model, else the store's current model,
+    else the shipped one."""
+    from ratheal.surrogate.artifact import load_model
+
+    if model is not None:
+        if model_dir is not None:
+            raise _input_error("give --model or --model-dir, not both")
+        return load_model(model), {"id": None, "source": "file"}
+    from ratheal.surrogate.model_store import ModelStore
+
+    ref = ModelStore(model_dir).current()
+    return load_model(ref.stem), {"id": ref.id, "source": ref.source}
+
+
 def _input_error(message: str) -> Exception:
     from ratheal.fe_core.errors import InputError
 
@@ -165,7 +191,10 @@ def _print_table(p: Prediction, days_given: bool, verify: dict[str, Any] | None)
     import numpy as np
 
     inside = "inside" if p.in_validity_range else "OUTSIDE"
+    origin = p.model.get("id") or p.model.get("path")
     lines = [
+        f"Model: {origin} ({p.model.get('source')}; trained on {p.model.get('n_training')} FE "
+        f"runs, {p.model.get('created_utc')})",
         f"Scenario: bodyweight {p.bodyweight_g:g} g, Kax {p.kax_n_per_mm:g} N/mm, gap "
         f"{p.gap_mm:g} mm (IFM {p.ifm_mm:.3f} mm, IFS {p.ifs:.3f}) — {inside} the paper's "
         "validity range",
@@ -287,10 +316,19 @@ def predict_command(
     model: Annotated[
         Path | None,
         typer.Option("--model", metavar="PATH",
-                     help="Surrogate model (stem, .npz or .json) (default: the shipped one)."),
+                     help="Surrogate model file (stem, .npz or .json) instead of the store's "
+                          "current model."),
     ] = None,
+    model_dir: ModelDirOpt = None,
 ) -> None:
-    """Kc(t) of a scenario from the surrogate, at once: mean, 95 % band, time to heal."""
+    """Kc(t) of a scenario from the surrogate, at once: mean, 95 % band, time to heal.
+
+    The model is the model store's current one (see `ratheal models list`), else the shipped
+    one; --model PATH picks a file. Outside the paper's validity range the answer is an
+    extrapolation and says so (a warning on stderr, in_validity_range false).
+
+    Example: ratheal predict --bodyweight 400 --kax 50 --gap 1 --format json
+    """
     bw = _required_positive("--bodyweight", bodyweight)
     k = _required_positive("--kax", kax)
     g = _required_positive("--gap", gap)
@@ -298,10 +336,11 @@ def predict_command(
         raise _input_error(f"--format must be one of {', '.join(FORMATS)}, got {output_format!r}")
     day_list = parse_days(days) if days is not None else None
 
-    from ratheal.surrogate.prediction import json_ready, predict, resolve_model
+    from ratheal.surrogate.prediction import json_ready, predict
 
-    surrogate = resolve_model(model)
+    surrogate, origin = _model_and_origin(model, model_dir)
     prediction = predict(bw, k, g, day_list, model=surrogate)
+    prediction.model.update(origin)
     for warning in prediction.warnings:
         typer.echo(f"warning: {warning}", err=True)
     verified = _verify(prediction, surrogate) if verify else None
@@ -348,12 +387,23 @@ def train_command(
         int, typer.Option("--restarts", help="Optimiser restarts per GP.")
     ] = 5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the optimiser restarts.")] = 0,
+    output_format: Annotated[
+        str, typer.Option("--format", metavar="table|json|csv", help="Output format.")
+    ] = "table",
 ) -> None:
-    """Fit the surrogate on a training table and write the model files (.npz + .json)."""
+    """Fit the surrogate on a training table and write the model files (.npz + .json).
+
+    The files are not put into the model store: `ratheal models add STEM --activate` does that
+    (the nightly `ratheal retrain` trains, validates and promotes by itself).
+
+    Example: ratheal train --data train.parquet --validation validation.parquet --out /tmp/m
+    """
     from ratheal.surrogate.estimator import KERNELS
     from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE, DEFAULT_VALIDATION_TABLE
     from ratheal.surrogate.training import train
 
+    if output_format not in FORMATS:
+        raise _input_error(f"--format must be one of {', '.join(FORMATS)}, got {output_format!r}")
     if kernel not in KERNELS:
         raise _input_error(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
     if restarts < 0:
@@ -367,21 +417,24 @@ def train_command(
                                          n_restarts_optimizer=restarts, random_state=seed)
     meta = model.metadata
     used = meta["training_data"]
+    for name, info in meta["kernels"].items():
+        for warning in info.get("fit_warnings", []):
+            typer.echo(f"note ({name}): {warning.splitlines()[0]}", err=True)
+    val = meta["metrics"]["validation"]
+    if output_format != "table":
+        _emit_train(output_format, meta, npz_path, json_path)
+        return
     lines = [f"trained on {used['n_used']} of {used['n_rows']} runs of {used['source']} "
              f"(sha256 {used['sha256'][:12]}…; {used['n_failed']} failed, "
              f"{sum(used['dropped'].values())} dropped)"]
     for name, m in meta["metrics"]["loo"].items():
         lines.append(f"  LOO {name:>2}: Q² {m['q2']:.4f}, RMSE {m['rmse']:.3g} {m['unit']}")
-    for name, info in meta["kernels"].items():
-        for warning in info.get("fit_warnings", []):
-            lines.append(f"  note ({name}): {warning.splitlines()[0]}")
     band = meta["band"]
     lines.append(f"  band: inflation {band['inflation']:.3f}, floor {band['floor_sd_percent']:.3f}"
                  f" % (LOO coverage {100 * band['loo_coverage']:.1f} %)")
     lc = meta["metrics"]["loo_curves"]
     lines.append(f"  LOO curves: median max |ΔKc| {lc['median_max_abs_error_percent']:.2f} %, "
                  f"p90 {lc['p90_max_abs_error_percent']:.2f} %")
-    val = meta["metrics"]["validation"]
     if val is not None:
         s = val["summary"]
         lines.append(
@@ -398,6 +451,56 @@ def train_command(
     typer.echo("\n".join(lines))
 
 
+def _emit_train(output_format: str, meta: dict[str, Any], npz_path: Path, json_path: Path) -> None:
+    """``train --format json|csv``: what was fitted, with the figures of the table output."""
+    from ratheal.cli.output import emit_json, emit_record_csv
+
+    val = meta["metrics"]["validation"]
+    record = {
+        "model": {"npz": str(npz_path), "json": str(json_path)},
+        "training_data": {k: v for k, v in meta["training_data"].items() if k != "provenance"},
+        "loo": {name: {k: m[k] for k in ("q2", "rmse", "unit")}
+                for name, m in meta["metrics"]["loo"].items()},
+        "loo_curves": meta["metrics"]["loo_curves"],
+        "band": {k: meta["band"][k] for k in ("inflation", "floor_sd_percent", "loo_coverage")},
+        "validation": None if val is None else val["summary"],
+        "meets_targets": None if val is None else val["meets_targets"],
+    }
+    if output_format == "json":
+        emit_json(record)
+    else:
+        emit_record_csv(record)
+
+
+def _print_validation_table(result: dict[str, Any], origin: str) -> None:
+    s = result["summary"]
+    targets = result["targets"]
+    ok = result["meets_targets"]
+    lo, hi = targets["band_coverage"]
+
+    def mark(key: str) -> str:
+        return "meets" if ok[key] else "MISSES"
+
+    lines = [
+        f"model {origin}: validated on {s['n_scenarios']} FE runs of {result['table']['source']}",
+        f"  median max |ΔKc|   {_fmt(s['median_max_abs_error_percent'], '.2f'):>7} %  "
+        f"target ≤ {targets['median_max_abs_error_percent']:g} %   "
+        f"{mark('median_max_abs_error_percent')}",
+        f"  p90 max |ΔKc|      {_fmt(s['p90_max_abs_error_percent'], '.2f'):>7} %  "
+        f"target ≤ {targets['p90_max_abs_error_percent']:g} %   "
+        f"{mark('p90_max_abs_error_percent')}",
+        f"  median |Δt_heal|   {_fmt(s['median_abs_t_heal_error_days'], '.2f'):>7} d  "
+        f"target ≤ {targets['median_abs_t_heal_error_days']:g} d   "
+        f"{mark('median_abs_t_heal_error_days')}",
+        f"  band coverage      {_fmt(100 * s['band_coverage'], '.1f'):>7} %  "
+        f"target {100 * lo:g}–{100 * hi:g} %  {mark('band_coverage')}",
+        f"  heal mismatches    {s['heal_mismatch_count']:>7d}",
+        f"  worst run: max |ΔKc| {_fmt(s['max_max_abs_error_percent'], '.2f')} % "
+        "(--format csv or json for every run)",
+    ]
+    typer.echo("\n".join(lines))
+
+
 @app.command("validate")
 def validate_command(
     data: Annotated[
@@ -407,29 +510,61 @@ def validate_command(
     ] = None,
     model: Annotated[
         Path | None,
-        typer.Option("--model", metavar="PATH", help="Surrogate model (default: shipped)."),
+        typer.Option("--model", metavar="PATH",
+                     help="Surrogate model file (default: the store's current model, else the "
+                          "shipped one)."),
     ] = None,
+    model_dir: ModelDirOpt = None,
     store: Annotated[
         bool, typer.Option("--store", help="Store the figures in the model's .json file.")
     ] = False,
     out: Annotated[
-        Path | None, typer.Option("--out", metavar="FILE.json", help="Also write the JSON here.")
+        Path | None,
+        typer.Option("--out", metavar="FILE.json",
+                     help="Also write the JSON document (as --format json prints it) here."),
     ] = None,
     check: Annotated[
         bool, typer.Option("--check", help="Exit with code 1 if a target of issue 5 is missed.")
     ] = False,
+    output_format: Annotated[
+        str, typer.Option("--format", metavar="table|json|csv",
+                          help="Output format: table (summary), json (everything), csv (one "
+                               "row per validation run).")
+    ] = "table",
 ) -> None:
-    """Fidelity of the surrogate against fresh FE runs (JSON on stdout)."""
+    """Fidelity of the surrogate against fresh FE runs it was not trained on.
+
+    Figures: median and 90th percentile of the max |ΔKc| per run, median |Δt_heal|, share of
+    FE points inside the 95 % band, heal mismatches, against the targets of docs/SURROGATE.md.
+
+    Example: ratheal validate --data validation.parquet --format json --check
+    """
     from ratheal.fe_core.errors import RathealError
     from ratheal.surrogate.artifact import store_validation
     from ratheal.surrogate.fidelity import validate
-    from ratheal.surrogate.prediction import json_ready, resolve_model
+    from ratheal.surrogate.prediction import json_ready
     from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE
 
-    surrogate = resolve_model(model)
+    if output_format not in FORMATS:
+        raise _input_error(f"--format must be one of {', '.join(FORMATS)}, got {output_format!r}")
+    surrogate, origin = _model_and_origin(model, model_dir)
+    if store and origin["source"] == "store":
+        raise _input_error("--store does not modify models of the model store (they never "
+                           "change once published); validate a model file with --model PATH")
     result = json_ready(validate(surrogate, data if data is not None else DEFAULT_VALIDATION_TABLE))
-    text = json.dumps(result, indent=1, allow_nan=False)
-    typer.echo(text)
+    text = json.dumps({**result, "model": {"path": surrogate.path, **origin}}, indent=1,
+                      allow_nan=False)
+    if output_format == "json":
+        typer.echo(text)
+    elif output_format == "csv":
+        from ratheal.cli.output import emit_csv
+
+        header = ["run_key", "bodyweight_g", "kax_n_per_mm", "gap_mm", "max_abs_error_percent",
+                  "t_heal_fe_days", "t_heal_pred_days", "t_heal_error_days", "heal_agrees",
+                  "band_coverage", "t_heal_in_interval", "n_points"]
+        emit_csv(header, [[r.get(k) for k in header] for r in result["scenarios"]])
+    else:
+        _print_validation_table(result, origin["id"] or str(surrogate.path))
     if out is not None:
         out.write_text(text + "\n")
     if store:

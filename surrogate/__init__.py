@@ -10,8 +10,11 @@ Training side (imported on first use, since it pulls in scikit-learn, SciPy and 
 Modules: ``transforms`` (input features, output transforms), ``sigmoid``, ``gp_numpy`` (exported
 GP + numpy predictor), ``band`` (band, calibration, t_heal interval), ``model``
 (:class:`SurrogateModel`), ``artifact`` (files), ``prediction``, ``fidelity`` (validation
-metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training``.
-See ``docs/SURROGATE.md``.
+metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training``,
+``model_store`` (retrained models, the ``current`` pointer, history: :class:`ModelStore`),
+``active`` (active learning), ``retrain`` (the nightly job:
+``ratheal.surrogate.retrain.retrain``).
+See ``docs/SURROGATE.md`` and ``docs/RETRAIN.md``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ __all__ = [
     "validate",
     "load_table",
     "curve_table",
+    "ModelStore",
 ]
 
 _LAZY = {
@@ -45,6 +49,7 @@ _LAZY = {
     "validate": "ratheal.surrogate.fidelity",
     "load_table": "ratheal.surrogate.table",
     "curve_table": "ratheal.surrogate.table",
+    "ModelStore": "ratheal.surrogate.model_store",
 }
 
 

@@ -80,8 +80,12 @@ class NumpyGP:
 
     def kernel(self, x: np.ndarray) -> np.ndarray:
         """Cross-kernel C·k(x, x_train) (no noise term), shape (m, n)."""
+        return self.cross_kernel(x, self.x_train)
+
+    def cross_kernel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """C·k(x, y) between any two sets of scaled inputs (no noise term), shape (m, p)."""
         xs = x / self.length_scale
-        xt = self.x_train / self.length_scale
+        xt = y / self.length_scale
         sq = np.zeros((xs.shape[0], xt.shape[0]))
         for j in range(xs.shape[1]):  # d = 3: exact differences, no |x|²+|y|²−2xy cancellation
             diff = xs[:, j, None] - xt[None, :, j]

@@ -23,7 +23,6 @@ __all__ = [
 MAX_WARNINGS_LISTED = 5
 
 
-
 @dataclass
 class Prediction:
     """The surrogate's answer for one scenario (scalars, 1-D curves) or many (arrays).
@@ -62,7 +61,9 @@ class Prediction:
     fidelity : dict
         How close the surrogate is to the FE model (from the model's stored metrics).
     model : dict
-        Identification of the model that answered.
+        Identification of the model that answered: path, format and ratheal version, creation
+        time, training data hash and size, and ``id`` (store id, ``"shipped"``, or None for a
+        file or object) and ``source`` (``"store"``, ``"shipped"``, ``"file"``, ``"object"``).
     """
 
     bodyweight_g: Any
@@ -149,10 +150,24 @@ def check_days(days: Any) -> np.ndarray:
 
 
 def resolve_model(model: SurrogateModel | str | os.PathLike | None) -> SurrogateModel:
-    """A :class:`SurrogateModel` as given, or loaded from a path (None: the shipped model)."""
+    """A :class:`SurrogateModel` as given, or loaded from a path.
+
+    None: the current model of the model store (``$RATHEAL_HOME``, see
+    :mod:`ratheal.surrogate.model_store`), else the shipped model.
+    """
+    return _resolve(model)[0]
+
+
+def _resolve(model: SurrogateModel | str | os.PathLike | None) -> tuple[SurrogateModel, dict]:
+    """The model and where it came from: ``{"id": ..., "source": ...}``."""
     if isinstance(model, SurrogateModel):
-        return model
-    return load_model(model)
+        return model, {"id": None, "source": "object"}
+    if model is None:
+        from ratheal.surrogate.model_store import ModelStore
+
+        ref = ModelStore().current()
+        return load_model(ref.stem), {"id": ref.id, "source": ref.source}
+    return load_model(model), {"id": None, "source": "file"}
 
 
 def _range_problems(values: dict[str, np.ndarray]) -> tuple[np.ndarray, list[list[str]] | None]:
@@ -189,7 +204,9 @@ def predict(
     days : array-like, optional
         Days of the curves (default: the simulated days of the training data, 0..84).
     model : SurrogateModel or path, optional
-        Model to use (default: the shipped model, loaded once and cached).
+        Model to use (default: the current model of the model store, else the shipped model;
+        loaded once per file and cached; the store's pointer is read on every call, so a
+        long-running process answers with a newly promoted model at once).
 
     Returns
     -------
@@ -217,7 +234,7 @@ def predict(
     except ValueError:
         shapes = [raw[n].shape for n in INPUT_NAMES]
         raise InputError(f"inputs of shapes {shapes} cannot be broadcast together") from None
-    surrogate = resolve_model(model)
+    surrogate, origin = _resolve(model)
     days_arr = surrogate.days.copy() if days is None else check_days(days)
     inputs = np.column_stack([bw, kax, gap])
     out = surrogate.evaluate(inputs, days_arr)
@@ -280,5 +297,5 @@ def predict(
         in_validity_range=bool(inside[0]) if scalar else inside,
         warnings=warnings,
         fidelity=surrogate.fidelity_summary(),
-        model=surrogate.info(),
+        model={**surrogate.info(), **origin},
     )

@@ -182,7 +182,7 @@ def test_train_and_validate_commands(tmp_path):
     result = runner.invoke(app_module.app, ["validate", "--data",
                                             str(tmp_path / "validation.parquet"), "--model",
                                             str(out), "--store", "--out",
-                                            str(tmp_path / "v.json")])
+                                            str(tmp_path / "v.json"), "--format", "json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["summary"]["n_scenarios"] == 8 and len(report["scenarios"]) == 8

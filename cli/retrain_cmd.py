@@ -1,0 +1,175 @@
+"""``ratheal retrain``: the nightly job — active learning, FE runs, refit, validate, promote.
+
+Progress goes to stderr, the report to stdout. Exit code 0 whether the new model is promoted
+or kept out (the report and the history say which, and why); 1 if the retrain could not run
+(another retrain holds the lock, no validation table, too few runs); 2 for bad options.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from ratheal.cli.app import app
+from ratheal.cli.models_cmd import ModelDirOpt
+from ratheal.cli.output import FormatOpt, check_format, emit_csv, emit_json, emit_rows, note
+
+__all__ = ["retrain_command"]
+
+
+def _f(value: Any, spec: str = ".2f", scale: float = 1.0) -> str:
+    return "–" if value is None else format(scale * value, spec)
+
+
+_GATE_ROWS = (
+    ("median_max_error", "median max |ΔKc| (%)", ".2f", 1.0),
+    ("p90_max_error", "p90 max |ΔKc| (%)", ".2f", 1.0),
+    ("median_t_heal_error", "median |Δt_heal| (d)", ".2f", 1.0),
+    ("band_coverage", "band coverage (%)", ".1f", 100.0),
+    ("heal_mismatches", "heal mismatches", ".0f", 1.0),
+)
+
+
+def _print_table(report: dict[str, Any]) -> None:
+    plan = report["plan"]
+    verb = "resumed" if plan.get("resumed") else "new"
+    training = report["training"]
+    lines = [
+        f"retrain {report['date_utc']} — store {report['store']}",
+        f"plan {plan['id']} ({verb}, {plan['size']} FE runs; "
+        f"{(plan.get('selection') or {}).get('method', '')}): {report['runs_added']} added, "
+        f"{report['runs_failed']} failed, {report['runs_pending']} left for next time",
+        f"training: {training.get('n_used')} usable runs ({training.get('store_runs')} from the "
+        f"store; base {training.get('base_table') or 'none'})",
+    ]
+    typer.echo("\n".join(lines))
+    cur, cand = report["current"], report["candidate"]
+    if cand is not None:
+        validation = (cand.get("validation") or {})
+        typer.echo(f"validation on {validation.get('n_scenarios')} held-out runs "
+                   f"({training.get('validation_table')}):")
+        gates = {g["name"]: g for g in report["gates"]}
+        cur_v = (cur or {}).get("validation") or {}
+        keys = {"median_max_error": "median_max_abs_error_percent",
+                "p90_max_error": "p90_max_abs_error_percent",
+                "median_t_heal_error": "median_abs_t_heal_error_days",
+                "band_coverage": "band_coverage", "heal_mismatches": "heal_mismatch_count"}
+        rows = []
+        for name, label, spec, scale in _GATE_ROWS:
+            gate = gates.get(name)
+            verdict = "–" if gate is None else ("pass" if gate["passed"] else "FAIL")
+            rows.append(["  " + label, _f(cur_v.get(keys[name]), spec, scale),
+                         _f(validation.get(keys[name]), spec, scale), verdict,
+                         "" if gate is None else gate["rule"]])
+        emit_rows(["", f"current {(cur or {}).get('id') or '(none)'}", f"new {cand['id']}",
+                   "gate", "rule"], rows)
+    decision = "PROMOTED" if report["promoted"] else "KEPT"
+    typer.echo(f"decision: {decision} — current model {report['model'] or '(none)'}; "
+               f"{report['reason']}")
+
+
+@app.command("retrain")
+def retrain_command(
+    budget_runs: Annotated[
+        int | None,
+        typer.Option("--budget-runs", metavar="N",
+                     help="Most new FE runs (default 8 unless --budget-minutes decides)."),
+    ] = None,
+    budget_minutes: Annotated[
+        float | None,
+        typer.Option("--budget-minutes", metavar="M",
+                     help="Wall-clock budget of the FE runs; runs that do not fit wait for the "
+                          "next retrain."),
+    ] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option("--jobs", "-j", help="FE runs in parallel (default: the number of cores)."),
+    ] = None,
+    resolution: Annotated[
+        str, typer.Option("--resolution", help="Mesh resolution of the new runs: coarse, "
+                                               "default, fine or finer.")
+    ] = "default",
+    days: Annotated[
+        int | None, typer.Option("--days", help="Simulated days of the new runs (default 84).")
+    ] = None,
+    data: Annotated[
+        Path | None,
+        typer.Option("--data", metavar="TABLE.parquet",
+                     help="Base training table (default: the shipped one, if present)."),
+    ] = None,
+    validation: Annotated[
+        Path | None,
+        typer.Option("--validation", metavar="TABLE.parquet",
+                     help="Held-out validation table (default: the shipped one)."),
+    ] = None,
+    model_dir: ModelDirOpt = None,
+    restarts: Annotated[
+        int | None,
+        typer.Option("--restarts", help="Optimiser restarts per GP (default: as the current "
+                                        "model)."),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Seed of the candidate pool (default: from the "
+                                                "current model's id).")
+    ] = None,
+    pool_size: Annotated[
+        int | None, typer.Option("--pool-size", help="Sobol candidates scored (default 1024).")
+    ] = None,
+    output_format: FormatOpt = "table",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
+    simulator: Annotated[
+        str | None,
+        typer.Option("--simulator", hidden=True,
+                     help="Testing only: dotted name of a simulator to call instead of the FE "
+                          "model."),
+    ] = None,
+) -> None:
+    """Retrain the surrogate on new FE runs; promote it only if it is not worse (nightly job).
+
+    1. choose new FE runs where the current surrogate is least certain (max Kc SD over a Sobol
+    pool inside the validity range), within --budget-runs / --budget-minutes;
+    2. run them (resumable: a killed retrain resumes its runs next time);
+    3. refit on the base training table plus every run the store holds;
+    4. validate the new and the current model on the held-out validation table;
+    5. promote atomically only if every gate passes (median and p90 max |ΔKc|, median
+    |Δt_heal|, band coverage 90–99 %, heal mismatches; see docs/RETRAIN.md);
+    6. append a line to the history (`ratheal models history`).
+
+    A second retrain on the same store is refused (exit 1) while one runs.
+
+    Example: ratheal retrain --budget-minutes 360 --jobs 2
+    """
+    from ratheal.cli.grid_cmd import _settings
+    from ratheal.surrogate.model_store import ModelStore
+    from ratheal.surrogate.retrain import RetrainOptions, retrain
+
+    check_format(output_format)
+    if jobs is None:
+        from joblib import cpu_count
+
+        jobs = cpu_count()
+    options = RetrainOptions(
+        budget_runs=budget_runs, budget_minutes=budget_minutes, jobs=jobs,
+        settings=_settings(resolution, days), simulator=simulator, data=data,
+        validation=validation, seed=seed, restarts=restarts, pool_size=pool_size,
+        progress=not quiet,
+    )
+    options.check()
+
+    def progress(line: str) -> None:
+        if not quiet or line.startswith("warning:"):
+            note(line if line.startswith("warning:") else f"retrain: {line}")
+
+    report = retrain(options, ModelStore(model_dir), progress=progress).to_dict()
+    if output_format == "json":
+        emit_json(report)
+    elif output_format == "csv":
+        rows = [[g["name"], g["rule"], g["current"], g["candidate"], g["passed"]]
+                for g in report["gates"]]
+        rows.append(["decision", report["reason"], (report["current"] or {}).get("id"),
+                     (report["candidate"] or {}).get("id"), report["promoted"]])
+        emit_csv(["gate", "rule", "current", "candidate", "passed"], rows)
+    else:
+        _print_table(report)

@@ -1,0 +1,462 @@
+"""The model store: retrained surrogate models, an atomic ``current`` pointer, the history.
+
+A folder in the user's data directory (:func:`default_root`: ``$RATHEAL_HOME``, else
+``$XDG_DATA_HOME/ratheal``, else ``~/.local/share/ratheal``) holds::
+
+    ROOT/current                 pointer: {"model": ID, "previous": ID, "switched_utc": ...}
+    ROOT/history.jsonl           one JSON object per retrain, rollback or added model
+    ROOT/retrain.lock            flock held by the one retrain (or rollback) at work; PID inside
+    ROOT/models/<ID>/surrogate.npz, surrogate.json    one published model per folder
+    ROOT/models/.incoming-*/     a model being written (removed by the next retrain)
+    ROOT/plans/<PLAN>.json       the FE runs chosen by each retrain (the ledger of added runs)
+    ROOT/grid/runs/<key>.json    those FE runs (the training-data runner's store layout)
+
+A published model folder is never written to again. Publishing writes the model into an
+``.incoming-*`` folder and renames it into place (atomic), and the pointer is switched by
+writing a new pointer file and :func:`os.replace`-ing it over the old one (atomic): a reader
+sees either the old or the new model, never a partial one, and a process killed at any moment
+leaves the current model untouched. When the store has no current model, the shipped model
+(``surrogate/models/surrogate.*``, read-only) is the fallback, with the id ``shipped``.
+
+This module imports only the standard library (the query path reads the pointer through it);
+:meth:`ModelStore.publish` and :meth:`ModelStore.add` use numpy through
+:mod:`ratheal.surrogate.artifact`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import socket
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ratheal.fe_core.errors import InputError, RathealError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ratheal.surrogate.model import SurrogateModel
+
+__all__ = [
+    "HOME_ENV_VAR",
+    "SHIPPED_ID",
+    "MODEL_FILE_STEM",
+    "StoreBusyError",
+    "ModelRef",
+    "ModelStore",
+    "default_root",
+    "shipped_ref",
+    "utc_now",
+]
+
+#: Environment variable that overrides the store's location.
+HOME_ENV_VAR = "RATHEAL_HOME"
+#: Id of the shipped, read-only fallback model.
+SHIPPED_ID = "shipped"
+#: File stem of a model inside its folder: ``surrogate.npz`` + ``surrogate.json``.
+MODEL_FILE_STEM = "surrogate"
+#: Pointer format version (a field of the pointer file).
+POINTER_VERSION = 1
+#: Default of :meth:`ModelStore.switch`'s ``previous``: the model current until now.
+_OLD = object()
+
+
+class StoreBusyError(RathealError):
+    """Another retrain (or rollback) holds the store's lock."""
+
+
+def utc_now() -> str:
+    """The current UTC time as ``YYYY-MM-DDTHH:MM:SSZ``."""
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def default_root() -> Path:
+    """Where the store lives by default.
+
+    ``$RATHEAL_HOME`` if set; else ``$XDG_DATA_HOME/ratheal`` (an absolute ``XDG_DATA_HOME``
+    only, as the XDG specification says); else ``%LOCALAPPDATA%\\ratheal`` on Windows; else
+    ``~/.local/share/ratheal``.
+    """
+    env = os.environ.get(HOME_ENV_VAR)
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_DATA_HOME")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "ratheal"
+    local = os.environ.get("LOCALAPPDATA")
+    if os.name == "nt" and local:  # pragma: no cover - not tested on Windows
+        return Path(local) / "ratheal"
+    return Path.home() / ".local" / "share" / "ratheal"
+
+
+@dataclass(frozen=True)
+class ModelRef:
+    """Where a model is and what it is called.
+
+    Attributes
+    ----------
+    id : str
+        Folder name in the store, ``"shipped"`` for the shipped model, or None for a model
+        given by path.
+    stem : Path
+        ``stem.npz`` + ``stem.json``.
+    source : str
+        ``"store"``, ``"shipped"`` or ``"file"``.
+    """
+
+    id: str | None
+    stem: Path
+    source: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"id": self.id, "source": self.source, "path": str(self.stem)}
+
+
+def shipped_ref() -> ModelRef | None:
+    """The shipped model, if it is installed (both files present)."""
+    from ratheal.surrogate.artifact import DEFAULT_MODEL_STEM
+
+    stem = Path(DEFAULT_MODEL_STEM)
+    if stem.with_suffix(".json").is_file() and stem.with_suffix(".npz").is_file():
+        return ModelRef(SHIPPED_ID, stem, "shipped")
+    return None
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. a file system without directory handles
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: temporary file, fsync, :func:`os.replace`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", encoding="utf-8") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+class ModelStore:
+    """The model store under ``root`` (default :func:`default_root`).
+
+    Nothing is created until something is written.
+
+    Parameters
+    ----------
+    root : path-like, optional
+    """
+
+    def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
+        self.root = Path(root).expanduser() if root is not None else default_root()
+        self.models_dir = self.root / "models"
+        self.plans_dir = self.root / "plans"
+        self.grid_dir = self.root / "grid"
+        self.pointer_path = self.root / "current"
+        self.history_path = self.root / "history.jsonl"
+        self.lock_path = self.root / "retrain.lock"
+
+    # -- reading -------------------------------------------------------------------------------
+
+    def read_pointer(self) -> dict[str, Any] | None:
+        """The pointer file's content, or None if the store has no current model.
+
+        Raises
+        ------
+        RathealError
+            If the pointer file exists but is not a valid pointer.
+        """
+        try:
+            text = self.pointer_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            raise RathealError(
+                f"cannot read the model pointer {self.pointer_path}: {exc}"
+            ) from None
+        try:
+            pointer = json.loads(text)
+        except ValueError:
+            pointer = None
+        if not isinstance(pointer, dict) or not isinstance(pointer.get("model"), str):
+            raise RathealError(
+                f"the model pointer {self.pointer_path} is not valid; choose a model with "
+                "`ratheal models rollback ID` (see `ratheal models list`)"
+            )
+        return pointer
+
+    def current_id(self) -> str | None:
+        """Id of the store's current model (None: none, the shipped model is the fallback)."""
+        pointer = self.read_pointer()
+        return None if pointer is None else pointer["model"]
+
+    def model_dir(self, model_id: str) -> Path:
+        """Folder of a published model."""
+        return self.models_dir / model_id
+
+    def ref(self, model_id: str) -> ModelRef:
+        """The model with id ``model_id`` (``"shipped"``: the shipped model).
+
+        Raises
+        ------
+        InputError
+            If there is no such model.
+        """
+        if model_id == SHIPPED_ID:
+            shipped = shipped_ref()
+            if shipped is None:
+                raise InputError("no shipped model is installed (surrogate/models/surrogate.*)")
+            return shipped
+        if not model_id or "/" in model_id or model_id.startswith("."):
+            raise InputError(f"not a model id: {model_id!r}")
+        folder = self.model_dir(model_id)
+        stem = folder / MODEL_FILE_STEM
+        if not stem.with_suffix(".json").is_file():
+            raise InputError(f"no model {model_id!r} in the model store {self.root} "
+                             "(see `ratheal models list`)")
+        return ModelRef(model_id, stem, "store")
+
+    def current_or_none(self) -> ModelRef | None:
+        """The model that answers queries: the store's current one, else the shipped one."""
+        model_id = self.current_id()
+        if model_id is not None:
+            try:
+                return self.ref(model_id)
+            except InputError:
+                raise RathealError(
+                    f"the model pointer {self.pointer_path} names {model_id!r}, which is not in "
+                    "the store; choose another with `ratheal models rollback ID`"
+                ) from None
+        return shipped_ref()
+
+    def current(self) -> ModelRef:
+        """Like :meth:`current_or_none`, but a missing model is an error.
+
+        Raises
+        ------
+        RathealError
+            If the store has no current model and no shipped model is installed.
+        """
+        ref = self.current_or_none()
+        if ref is None:
+            raise RathealError(
+                f"no surrogate model: the model store {self.root} has none and no shipped model "
+                "is installed; run `ratheal retrain`, or train one with `ratheal train --out "
+                "STEM` and add it with `ratheal models add STEM --activate` (or pass --model PATH)"
+            )
+        return ref
+
+    def model_ids(self) -> list[str]:
+        """Ids of the published models, oldest first (ids start with their UTC time)."""
+        if not self.models_dir.is_dir():
+            return []
+        return sorted(
+            p.name for p in self.models_dir.iterdir()
+            if p.is_dir() and not p.name.startswith(".")
+            and (p / f"{MODEL_FILE_STEM}.json").is_file()
+        )
+
+    def metadata(self, model_id: str) -> dict[str, Any]:
+        """The JSON side of a model (not verified against its arrays)."""
+        stem = self.ref(model_id).stem
+        try:
+            return json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise RathealError(f"cannot read {stem.with_suffix('.json')}: {exc}") from None
+
+    def history(self) -> list[dict[str, Any]]:
+        """The history lines, oldest first (a line cut short by a killed writer is skipped)."""
+        try:
+            text = self.history_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []
+        entries = []
+        for line in text.splitlines():
+            try:
+                entry = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(entry, dict):
+                entries.append(entry)
+        return entries
+
+    # -- writing -------------------------------------------------------------------------------
+
+    def append_history(self, entry: dict[str, Any]) -> None:
+        """Append one JSON line to the history (one write, then fsync).
+
+        A last line cut short by a killed writer is ended first, so it stays one bad line
+        (skipped by :meth:`history`) instead of swallowing this entry.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        line = json.dumps(entry, separators=(",", ":"), allow_nan=False) + "\n"
+        fd = os.open(self.history_path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            size = os.fstat(fd).st_size
+            if size and os.pread(fd, 1, size - 1) != b"\n":
+                line = "\n" + line
+            os.write(fd, line.encode("utf-8"))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def switch(self, model_id: str, previous: str | None | object = _OLD) -> dict[str, Any]:
+        """Make ``model_id`` the current model (atomically); return the new pointer.
+
+        Hold :meth:`lock` while calling this. The model must load (it is checked first).
+
+        Parameters
+        ----------
+        model_id : str
+        previous : str or None, optional
+            What ``models rollback`` without an id goes back to from here; default: the model
+            current until now (the shipped one if the store had none).
+        """
+        from ratheal.surrogate.artifact import load_model
+
+        ref = self.ref(model_id)
+        load_model(ref.stem)
+        if previous is _OLD:
+            previous = self.current_id()
+            if previous is None and model_id != SHIPPED_ID and shipped_ref() is not None:
+                previous = SHIPPED_ID
+        pointer = {
+            "pointer_version": POINTER_VERSION,
+            "model": model_id,
+            "previous": previous if previous != model_id else None,
+            "switched_utc": utc_now(),
+        }
+        atomic_write_text(self.pointer_path, json.dumps(pointer, indent=1) + "\n")
+        return pointer
+
+    def new_model_id(self, npz_sha256: str, when: datetime | None = None) -> str:
+        """``YYYYMMDDTHHMMSSZ-<first 8 hex of the npz hash>`` (sortable by time)."""
+        when = when or datetime.now(UTC)
+        return f"{when:%Y%m%dT%H%M%SZ}-{npz_sha256[:8]}"
+
+    def publish(self, model: SurrogateModel) -> ModelRef:
+        """Write ``model`` into a new folder of the store (not made current); return its ref.
+
+        The files are written into ``models/.incoming-*``, flushed, and the folder renamed to
+        its id: the model appears whole or not at all.
+        """
+        from ratheal.surrogate.artifact import load_model, save_model
+
+        self.models_dir.mkdir(parents=True, exist_ok=True)
+        incoming = self.models_dir / f".incoming-{uuid.uuid4().hex[:12]}"
+        incoming.mkdir()
+        npz, json_path = save_model(model, incoming / MODEL_FILE_STEM)
+        for path in (npz, json_path):
+            with open(path, "rb") as handle:
+                os.fsync(handle.fileno())
+        _fsync_dir(incoming)
+        sha = json.loads(json_path.read_text(encoding="utf-8"))["npz_sha256"]
+        model_id = self.new_model_id(sha)
+        final = self.model_dir(model_id)
+        if final.exists():  # the same arrays published within the same second
+            model_id = f"{model_id}-{uuid.uuid4().hex[:4]}"
+            final = self.model_dir(model_id)
+        os.rename(incoming, final)
+        _fsync_dir(self.models_dir)
+        ref = ModelRef(model_id, final / MODEL_FILE_STEM, "store")
+        load_model(ref.stem)  # it must load back
+        return ref
+
+    def add(self, stem: str | os.PathLike[str]) -> ModelRef:
+        """Publish a copy of the model at ``stem`` (``.npz``/``.json``/stem) into the store."""
+        from ratheal.surrogate.artifact import load_model
+
+        model = load_model(stem)
+        return self.publish(model)
+
+    def remove_incoming(self) -> int:
+        """Delete folders and pointer temporaries left by killed writers (hold :meth:`lock`)."""
+        removed = 0
+        if self.models_dir.is_dir():
+            for folder in self.models_dir.glob(".incoming-*"):
+                shutil.rmtree(folder, ignore_errors=True)
+                removed += 1
+        if self.root.is_dir():
+            for tmp in self.root.glob(".current.*.tmp"):
+                tmp.unlink(missing_ok=True)
+                removed += 1
+        return removed
+
+    @contextlib.contextmanager
+    def lock(self, command: str = "retrain") -> Iterator[None]:
+        """Hold the store's lock (an ``flock`` the OS releases even on SIGKILL).
+
+        The holder's PID, host, command and start time are written into the lock file, so a
+        refused process can say who holds it.
+
+        Raises
+        ------
+        StoreBusyError
+            If another process holds it.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_holder(fd)
+                raise StoreBusyError(
+                    f"another `ratheal {holder.get('command', 'retrain')}` is running on the model "
+                    f"store {self.root} (PID {holder.get('pid', '?')} on "
+                    f"{holder.get('host', '?')}, since {holder.get('started_utc', '?')}); it "
+                    f"holds {self.lock_path}: wait for it to finish"
+                ) from None
+            info = {"pid": os.getpid(), "host": socket.gethostname(), "command": command,
+                    "started_utc": utc_now()}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+            os.fsync(fd)
+            try:
+                yield
+            finally:
+                os.ftruncate(fd, 0)
+                fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+    def lock_holder(self) -> dict[str, Any] | None:
+        """Who holds the lock (None if nobody does)."""
+        if not self.lock_path.exists():
+            return None
+        fd = os.open(self.lock_path, os.O_RDONLY)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return _read_holder(fd)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return None
+        finally:
+            os.close(fd)
+
+
+def _read_holder(fd: int) -> dict[str, Any]:
+    try:
+        data = os.pread(fd, 4096, 0).decode("utf-8", "replace")
+        holder = json.loads(data) if data.strip() else {}
+    except (OSError, ValueError):
+        holder = {}
+    return holder if isinstance(holder, dict) else {}
