@@ -30,6 +30,9 @@ Usage::
     python benchmarks/calibration_screen.py --screen lhs --designs 24   # threshold LHS
     python benchmarks/calibration_screen.py --screen chosen --base paper --resolution default
     python benchmarks/calibration_screen.py --screen trends --base current
+    python benchmarks/calibration_screen.py --screen round2             # softer initial tissue
+    python benchmarks/calibration_screen.py --screen round2-ifm         # its day-0 IFM, 3 Kax
+    python benchmarks/calibration_screen.py --screen round2-bending     # its model-3 Kc
     python benchmarks/calibration_screen.py --timing --days 20          # loky 2x1 vs 1x2 threads
 
 ``--base paper`` (default) varies ``paper_rat_settings()``; ``--set section.field=value`` changes
@@ -146,6 +149,65 @@ def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
                 f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %")
         out[name] = _rules(s, **kw)
     return out
+
+
+ROUND2_CONNECTIVE_E = (1.0, 0.1, 0.01)
+ROUND2_MOMENTS = (0.0, 20.0, 40.0)
+ROUND2_IFM_KAX = (10.0, 30.0, 102.0)
+
+
+def _connective(s, e_mpa: float):
+    """``s`` with connective tissue of Young's modulus ``e_mpa`` (ν unchanged)."""
+    from ratheal.fe_core.settings import TissueProperties
+
+    nu = s.materials.connective.poissons_ratio
+    return _mat(s, connective=TissueProperties(float(e_mpa), nu))
+
+
+def round2_variants(s) -> dict[str, Any]:
+    """Round 2: softer initial (connective) tissue, alone and with a bending moment normal
+    to the fixator plane (``moment_x``)."""
+    out = {}
+    for e in ROUND2_CONNECTIVE_E:
+        for m in ROUND2_MOMENTS:
+            name = f"E_connective {e:g} MPa" + (f", moment_x {m:g}" if m else "")
+            out[name] = _load(_connective(s, e), moment_x_bw_mm=m)
+    return out
+
+
+def _round2_ifm(args, base) -> int:
+    """Day-0 IFM (1-day runs) against 6·BW/Kax for each connective E and Kax."""
+    from ratheal.fe_core.settings import bodyweight_newton
+
+    pairs = [(_connective(base, e).replace(days=1), (400.0, k, 1.0))
+             for e in ROUND2_CONNECTIVE_E for k in ROUND2_IFM_KAX]
+    recs = run_all(pairs, args.jobs, args.threads, args.cache)
+    lines = ["| E_connective MPa | Kax N/mm | FE IFM0 mm | 6·BW/Kax mm | FE / nominal | "
+             "load carried by the tissue |", "|---" * 6 + "|"]
+    for (s, sc), rec in zip(pairs, recs, strict=True):
+        nominal = args.axial_bw_check * bodyweight_newton(sc[0]) / sc[1]
+        ratio = rec["initial_ifm_mm"] / nominal
+        lines.append(f"| {s.materials.connective.youngs_modulus_mpa:g} | {sc[1]:g} | "
+                     f"{rec['initial_ifm_mm']:.3f} | {nominal:.3f} | {100 * ratio:.1f} % | "
+                     f"{100 * (1 - ratio):.1f} % |")
+    print("\n".join(lines))
+    return 0
+
+
+def _round2_bending(args, base) -> int:
+    """Kc of material model 3 (day-35 flexible callus) for each connective E."""
+    from ratheal.fe_core.models import run_bending_test
+    from ratheal.fe_core.settings import MeshSettings
+
+    lines = ["| E_connective MPa | model | resolution | Kc x % | Kc y % |", "|---" * 5 + "|"]
+    for e in ROUND2_CONNECTIVE_E:
+        s = _connective(base, e).replace(mesh=MeshSettings(args.resolution))
+        rep = run_bending_test("flexible-callus", s)
+        lines.append(f"| {e:g} | flexible-callus | {args.resolution} | {rep.kc_percent['x']:.2f} "
+                     f"| {rep.kc_percent['y']:.2f} |")
+        print(lines[-1], file=sys.stderr)
+    print("\n".join(lines))
+    return 0
 
 
 def apply_changes(s, changes: list[str]):
@@ -288,7 +350,8 @@ SCREENS: dict[str, Callable] = {}
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--screen", default="drivers", choices=(
-        "drivers", "load", "ifm", "lhs", "chosen", "trends", "custom"))
+        "drivers", "load", "ifm", "lhs", "chosen", "trends", "custom", "round2", "round2-ifm",
+        "round2-bending"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
                    help="settings the screen varies: the paper's rat preset or the defaults")
     p.add_argument("--resolution", default="coarse")
@@ -320,10 +383,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.screen == "ifm":
         return _ifm_screen(args, base)
+    args.axial_bw_check = base.load.axial_bw
+    if args.screen == "round2-ifm":
+        return _round2_ifm(args, base)
+    if args.screen == "round2-bending":
+        return _round2_bending(args, base)
     if args.screen == "drivers":
         variants = driver_variants(base)
     elif args.screen == "load":
         variants = load_variants(base)
+    elif args.screen == "round2":
+        variants = round2_variants(base)
     elif args.screen == "lhs":
         variants = lhs_variants(base, args.designs, args.seed)
     elif args.screen == "custom":

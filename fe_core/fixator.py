@@ -47,7 +47,12 @@ EMPTY_GAP_MODULUS_MPA = 1e-6
 
 
 def pin_couplings(mesh: TetMesh, settings: FixatorSettings) -> list[RigidCoupling]:
-    """Rigid couplings of each pin to the cortex around it, named ``pin0`` … (by z)."""
+    """Rigid couplings of each pin to the cortex around it, named ``pin0`` … (by z).
+
+    The tied nodes are the cortex nodes with |y| and |z − z_pin| within the coupling radius;
+    where the axial node spacing is larger than that (long elements near the model ends), the
+    node layer nearest to the pin is tied instead.
+    """
     r_out = mesh.geometry.cortex_outer_radius_mm
     radius = settings.pin_coupling_radius_mm
     cortex_nodes = np.unique(mesh.elements[mesh.region == CORTEX])
@@ -60,7 +65,12 @@ def pin_couplings(mesh: TetMesh, settings: FixatorSettings) -> list[RigidCouplin
         if abs(z_pin) + radius >= half:
             raise InputError(f"pin at z = {z_pin:g} mm leaves the model (half length {half:g})")
         y, z = mesh.nodes[:, 1], mesh.nodes[:, 2]
-        chosen = in_cortex & (np.abs(y) <= radius) & (np.abs(z - z_pin) <= radius)
+        strip = in_cortex & (np.abs(y) <= radius)
+        chosen = strip & (np.abs(z - z_pin) <= radius)
+        if chosen.sum() < 3:
+            # Axial node spacing larger than the pin: tie the node layer nearest to the pin.
+            nearest = z[strip][np.argmin(np.abs(z[strip] - z_pin))]
+            chosen = strip & (np.abs(z - nearest) <= 1e-9 * half)
         ids = np.nonzero(chosen)[0]
         if ids.size < 3:
             raise InputError(f"pin at z = {z_pin:g} mm ties fewer than 3 nodes; refine the mesh "

@@ -45,3 +45,22 @@ def test_stiffer_fixator_needs_shorter_pins():
     offsets = [HealingModel(Scenario(400.0, k, 1.0), COARSE).match_fixator().offset_mm
                for k in (10.0, 102.0)]
     assert offsets[0] > offsets[1]
+
+
+@pytest.mark.parametrize("resolution", ["coarse", "default", "fine", "finer"])
+def test_every_resolution_ties_every_pin_to_the_cortex(resolution):
+    from ratheal.fe_core.fixator import pin_couplings
+    from ratheal.fe_core.geometry import healing_geometry
+    from ratheal.fe_core.mesh import CORTEX, build_mesh, layout_for
+    from ratheal.fe_core.settings import FixatorSettings
+
+    for gap in (0.5, 2.0):
+        mesh = build_mesh(healing_geometry(gap), layout_for(resolution))
+        couplings = pin_couplings(mesh, FixatorSettings())
+        cortex_nodes = set(np.unique(mesh.elements[mesh.region == CORTEX]).tolist())
+        assert len(couplings) == 4
+        for coupling in couplings:
+            assert coupling.node_ids.size >= 3
+            assert set(coupling.node_ids.tolist()) <= cortex_nodes
+            z = mesh.nodes[coupling.node_ids, 2]
+            assert np.all(np.abs(z - coupling.reference_point[2]) < 1.5)
