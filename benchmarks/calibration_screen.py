@@ -33,6 +33,8 @@ Usage::
     python benchmarks/calibration_screen.py --screen round2             # softer initial tissue
     python benchmarks/calibration_screen.py --screen round2-ifm         # its day-0 IFM, 3 Kax
     python benchmarks/calibration_screen.py --screen round2-bending     # its model-3 Kc
+    python benchmarks/calibration_screen.py --screen trends --connective-e 0.01 \
+        --set load.moment_x_bw_mm=40                                    # round-2 trends
     python benchmarks/calibration_screen.py --timing --days 20          # loky 2x1 vs 1x2 threads
 
 ``--base paper`` (default) varies ``paper_rat_settings()``; ``--set section.field=value`` changes
@@ -365,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
                    help="change the base settings, e.g. load.moment_x_bw_mm=40 "
                         "rules.understimulated_bone=maintained; repeat --variant for several")
+    p.add_argument("--connective-e", type=float, metavar="MPA",
+                   help="Young's modulus of the connective tissue of the base (ν unchanged)")
     p.add_argument("--variant", action="append", default=[], metavar="NAME:SETTINGS",
                    help="custom screen: 'name:section.field=value,section.field=value'")
     p.add_argument("--timing", action="store_true",
@@ -375,6 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.timing:
         return _timing(args)
     base = apply_changes(_base(args.resolution, args.days, args.base), args.set)
+    if args.connective_e is not None:
+        base = _connective(base, args.connective_e)
     if args.screen == "trends":
         names = list(TREND_SCENARIOS)
         recs = run_all([(base, TREND_SCENARIOS[n]) for n in names], args.jobs, args.threads,
