@@ -17,6 +17,7 @@ from typing import Annotated, Any
 import typer
 
 from ratheal.cli.app import app
+from ratheal.cli.predict_cmd import _input_error
 
 __all__ = ["sensitivity_command", "compare_command", "heal_map_command", "FORMATS"]
 
@@ -40,24 +41,10 @@ ModelDirOpt = Annotated[Path | None, typer.Option(
 
 
 def _surrogate(model: Path | None, model_dir: Path | None) -> tuple[Any, dict[str, Any]]:
-    """The surrogate that answers and where it came from (as ``ratheal predict``): --model, else
-    the store's current model, else the shipped one."""
-    from ratheal.surrogate.artifact import load_model
+    """The surrogate that answers and where it came from, exactly as ``ratheal predict``."""
+    from ratheal.cli.predict_cmd import _model_and_origin
 
-    if model is not None:
-        if model_dir is not None:
-            raise _input_error("give --model or --model-dir, not both")
-        return load_model(model), {"id": None, "source": "file"}
-    from ratheal.surrogate.model_store import ModelStore
-
-    ref = ModelStore(model_dir).current()
-    return load_model(ref.stem), {"id": ref.id, "source": ref.source}
-
-
-def _input_error(message: str) -> Exception:
-    from ratheal.fe_core.errors import InputError
-
-    return InputError(message)
+    return _model_and_origin(model, model_dir)
 
 
 def _number(option: str, value: str | None, *, positive: bool = False,
