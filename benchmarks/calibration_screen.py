@@ -153,6 +153,38 @@ def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
     return out
 
 
+ROUND3_BOUNDS = {  # [assume] ranges; the round-2 closest set (0.01 MPa, 40 BW·mm) inside
+    "ev_cart_low": (-0.075, -0.035),
+    "ev_cart_high": (-0.018, -0.006),
+    "ed_cart_high": (0.14, 0.40),
+    "ed_bone_high": (0.10, 0.40),
+    "moment_x_bw_mm": (20.0, 50.0),
+    "log10_connective_e_mpa": (-2.0, -1.3),
+}
+
+
+def round3_variants(s, designs: int, seed: int) -> dict[str, Any]:
+    """Round 3: Latin hypercube of the four calibrated thresholds together with the bending
+    moment normal to the fixator plane and the initial (connective) tissue modulus."""
+    import numpy as np
+    from scipy.stats import qmc
+
+    names = list(ROUND3_BOUNDS)
+    lo = np.array([ROUND3_BOUNDS[n][0] for n in names])
+    hi = np.array([ROUND3_BOUNDS[n][1] for n in names])
+    values = lo + qmc.LatinHypercube(d=len(names), seed=seed).random(designs) * (hi - lo)
+    out = {}
+    for i, row in enumerate(values):
+        kw = dict(zip(names, (float(round(v, 4)) for v in row), strict=True))
+        moment = round(kw.pop("moment_x_bw_mm"), 1)
+        e_conn = float(f"{10 ** kw.pop('log10_connective_e_mpa'):.3g}")
+        name = (f"R3 {i:02d}: {100 * kw['ev_cart_low']:.2f}/{100 * kw['ev_cart_high']:.2f}/"
+                f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %, "
+                f"M {moment:g}, E {e_conn:g}")
+        out[name] = _load(_connective(_rules(s, **kw), e_conn), moment_x_bw_mm=moment)
+    return out
+
+
 ROUND2_CONNECTIVE_E = (1.0, 0.1, 0.01)
 ROUND2_MOMENTS = (0.0, 20.0, 40.0)
 ROUND2_IFM_KAX = (10.0, 30.0, 102.0)
@@ -352,7 +384,8 @@ SCREENS: dict[str, Callable] = {}
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--screen", default="drivers", choices=(
-        "drivers", "load", "ifm", "lhs", "chosen", "trends", "custom", "round2", "round2-ifm",
+        "drivers", "load", "ifm", "lhs", "round3", "chosen", "trends", "custom", "round2",
+        "round2-ifm",
         "round2-bending"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
                    help="settings the screen varies: the paper's rat preset or the defaults")
@@ -402,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
         variants = round2_variants(base)
     elif args.screen == "lhs":
         variants = lhs_variants(base, args.designs, args.seed)
+    elif args.screen == "round3":
+        variants = round3_variants(base, args.designs, args.seed)
     elif args.screen == "custom":
         variants = {}
         for spec in args.variant:
@@ -415,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     pairs = [(variants[n], sc) for n in names for sc in (RIGID, FLEXIBLE)]
     recs = run_all(pairs, args.jobs, args.threads, args.cache)
     grouped = [(recs[2 * i], recs[2 * i + 1]) for i in range(len(names))]
-    if args.screen == "lhs":
+    if args.screen in ("lhs", "round3"):
         order = sorted(range(len(names)), key=lambda i: evaluate(*grouped[i])["score"])
         names = [names[i] for i in order]
         grouped = [grouped[i] for i in order]

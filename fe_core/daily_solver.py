@@ -6,7 +6,9 @@ bending systems without it, ``K v = e_x``, ``K w = e_y``. ``K`` changes a little
 
 :class:`DailySolver` keeps a Cholesky factorization of ``K`` from an earlier day and uses it as a
 preconditioner for conjugate gradients on all three systems at once; for the fixator system the
-preconditioner is made exact for the factorized day by a Sherman–Morrison–Woodbury correction.
+preconditioner is made exact for the factorized day: with PARDISO by keeping the 24 pin DOFs
+in a dense Schur complement to which the fixator block is added, otherwise by a
+Sherman–Morrison–Woodbury correction.
 Starting from yesterday's solutions (or their linear extrapolation), a few iterations suffice;
 the factorization is renewed when the iteration count grows past a threshold, so the cost
 adapts to how fast the tissues change.
@@ -62,9 +64,20 @@ class DailySolver:
         values, vectors = np.linalg.eigh(fixator.stiffness)
         keep = values > 1e-10 * values.max()
         self._fixator_modes = (values[keep], vectors[:, keep])
+        # With a Schur-capable solver (PARDISO) the pin reference DOFs are kept out of the
+        # factorization: the fixator block then adds to their dense 24 x 24 Schur complement
+        # and the fixator system costs no more than the bending systems (no Woodbury solves).
+        self._schur = bool(getattr(solver, "supports_schur", False))
+        if self._schur:
+            solver.set_schur_dofs(fixator.dofs)
 
     def _factorize(self, matrix: sp.csr_matrix, day: int) -> None:
         self.solver.factorize(matrix)
+        self.stats.factorizations += 1
+        self.stats.factorization_days.append(day)
+        self._needs_factorization = False
+        if self._schur:
+            return
         # The fixator block F (24 x 24, on the pin reference points) has rank 18 (its null
         # space is the frame's rigid-body motion): F = V Λ Vᵀ with U = P V,
         # (K + U Λ Uᵀ)⁻¹ = K⁻¹ − Z (Λ⁻¹ + Uᵀ Z)⁻¹ Zᵀ, Z = K⁻¹ U.
@@ -75,12 +88,21 @@ class DailySolver:
         z = self.solver.solve(u).reshape(matrix.shape[0], values.size)
         small = np.linalg.inv(np.diag(1.0 / values) + vectors.T @ z[dofs])
         self._woodbury = (z, small @ vectors.T)
-        self.stats.factorizations += 1
-        self.stats.factorization_days.append(day)
-        self._needs_factorization = False
 
     def _precondition(self, residual: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Exact inverse of the factorized day's matrices for the active columns."""
+        if self._schur:
+            fixator = self.fixator.stiffness
+
+            def reduced(rhs: np.ndarray, schur: np.ndarray) -> np.ndarray:
+                out = np.empty_like(rhs)
+                if active[0]:
+                    out[:, 0] = np.linalg.solve(schur + fixator, rhs[:, 0])
+                if rhs.shape[1] > int(active[0]):
+                    out[:, int(active[0]):] = np.linalg.solve(schur, rhs[:, int(active[0]):])
+                return out
+
+            return self.solver.solve_split(residual, reduced).reshape(residual.shape)
         out = self.solver.solve(residual).reshape(residual.shape)
         if active[0]:  # the fixator system is always column 0
             z, small = self._woodbury
