@@ -205,3 +205,19 @@ def test_speedup_benchmark_plumbing(tmp_path: Path, capsys) -> None:
     )
     assert json.loads(out.read_text())["simulator"] == "test-double"
     assert "speed-up" in capsys.readouterr().out
+
+
+def test_spread_order_is_a_permutation_that_covers_the_corners_first():
+    from itertools import product
+
+    from ratheal.fe_core.scenario import Scenario
+    from ratheal.training_data.runner import spread_order
+
+    grid = [(f"k{i}", Scenario(bw, k, g)) for i, (bw, k, g) in enumerate(
+        product((250.0, 400.0, 550.0), (10.0, 34.5, 119.0), (0.5, 1.25, 2.0)))]
+    ordered = spread_order(grid)
+    assert sorted(key for key, _ in ordered) == sorted(key for key, _ in grid)
+    assert ordered[0][1] == Scenario(400.0, 34.5, 1.25)  # the centre first
+    corners = {(s.bodyweight_g, s.kax_n_per_mm, s.gap_mm) for _, s in ordered[1:9]}
+    assert corners == set(product((250.0, 550.0), (10.0, 119.0), (0.5, 2.0)))
+    assert spread_order(grid) == ordered  # deterministic

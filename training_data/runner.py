@@ -19,8 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from ratheal.fe_core.errors import InputError, RathealError
-from ratheal.fe_core.scenario import Scenario
+from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
 from ratheal.fe_core.settings import ModelSettings
 from ratheal.training_data.designs import Design, resolve_design
 from ratheal.training_data.progress import Progress
@@ -214,6 +216,31 @@ def _execute(
     return run_loky(tasks, jobs=workers, threads=threads)
 
 
+def spread_order(items: list[tuple[str, Scenario]]) -> list[tuple[str, Scenario]]:
+    """The runs in a space-filling order: greedy farthest point in (BW, log Kax, gap) scaled
+    to the validity range, starting nearest the centre. The order does not change any result;
+    it makes a partly finished grid (hours of FE runs, carried across sessions) cover the
+    whole range early instead of one corner."""
+    if len(items) < 3:
+        return list(items)
+    (lo_bw, hi_bw), (lo_k, hi_k), (lo_g, hi_g) = (
+        VALIDITY_RANGE[name] for name in ("bodyweight_g", "kax_n_per_mm", "gap_mm"))
+    points = np.array([
+        [(s.bodyweight_g - lo_bw) / (hi_bw - lo_bw),
+         np.log(s.kax_n_per_mm / lo_k) / np.log(hi_k / lo_k),
+         (s.gap_mm - lo_g) / (hi_g - lo_g)]
+        for _, s in items
+    ])
+    order = [int(np.argmin(np.linalg.norm(points - 0.5, axis=1)))]
+    distance = np.linalg.norm(points - points[order[0]], axis=1)
+    for _ in range(len(items) - 1):
+        distance[order] = -1.0
+        nxt = int(np.argmax(distance))  # first maximum: deterministic
+        order.append(nxt)
+        distance = np.minimum(distance, np.linalg.norm(points - points[nxt], axis=1))
+    return [items[i] for i in order]
+
+
 def run_design(
     design: DesignLike,
     settings: ModelSettings | None = None,
@@ -297,11 +324,11 @@ def run_design(
     with store.lock():
         store.remove_stale_temporaries()
         stored = store.read_many(keys)
-        todo = [
+        todo = spread_order([
             (key, scenario)
             for key, scenario in zip(keys, design.scenarios, strict=True)
             if key not in stored or (retry_failed and stored[key]["status"] != DONE)
-        ]
+        ])
         workers = max(1, min(jobs, len(todo)))
         if threads_per_worker is not None:
             threads = threads_per_worker
