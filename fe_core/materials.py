@@ -32,7 +32,8 @@ def mixture_properties(
     c_bone = np.asarray(c_bone, dtype=float)
     c_cart = np.asarray(c_cart, dtype=float)
     c_conn = 1.0 - c_bone - c_cart
-    bone, cart, conn = materials.woven_bone, materials.cartilage, materials.connective
+    bone, cart = materials.woven_bone, materials.cartilage
+    conn = materials.healing_connective or materials.connective
     power = 3 if materials.modulus_rule == "cubic" else 1
     youngs = (
         conn.youngs_modulus_mpa * c_conn**power

@@ -12,7 +12,7 @@ __all__ = ["package_versions", "code_revision", "MODEL_VERSION"]
 
 #: Version of the healing model's numerics; part of every run key. Bump it whenever a change
 #: alters simulated curves, so that stored runs are not mistaken for current ones.
-MODEL_VERSION = "1"
+MODEL_VERSION = "2"  # 2: calibrated defaults (docs/CALIBRATION.md round 3), Schur solves
 
 _PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "pandas")
 

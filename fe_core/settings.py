@@ -67,8 +67,15 @@ class MaterialSettings:
     woven_bone: TissueProperties = TissueProperties(1_000.0, 0.30)
     #: E = 5 MPa [paper]; ν = 0.49 [assume] (Simon 2011 [lit] used 0.45; see docs/ASSUMPTIONS.md).
     cartilage: TissueProperties = TissueProperties(5.0, 0.49)
-    #: E = 1 MPa [paper]; ν = 0.30 [lit: Simon 2011].
+    #: E = 1 MPa [paper]; ν = 0.30 [lit: Simon 2011]. Used by the material models of the
+    #: bending test (the paper's fit of model 3).
     connective: TissueProperties = TissueProperties(1.0, 0.30)
+    #: Connective tissue of the healing simulation (the initial healing-region tissue and the
+    #: connective share of every mixture): E = 0.0358 MPa [assume: calibrated, docs/CALIBRATION.md
+    #: rounds 2–3], ν = 0.30 [lit]. With 1 MPa the Ø 10 mm healing region carries 19–70 % of the
+    #: axial load at day 0 (the paper's IFM = 6·BW/Kax is missed by up to 70 %); the paper's
+    #: model-3 fit cannot tell 0.01 from 1 MPa (Kc 24.0 vs 25.0 %). None: use ``connective``.
+    healing_connective: TissueProperties | None = TissueProperties(0.0358, 0.30)
     #: Mixture rule for E: "cubic" Σ E_i c_i³ [lit: Simon 2011] or "linear" Σ E_i c_i [assume].
     modulus_rule: Literal["cubic", "linear"] = "cubic"
 
@@ -152,7 +159,11 @@ class LoadSettings:
     axial_bw: float = 6.0
     shear_x_bw: float = 0.0
     shear_y_bw: float = 0.0
-    moment_x_bw_mm: float = 0.0
+    #: Bending moment about x (bending in the y–z plane, normal to the fixator's x–z plane),
+    #: 36.5 BW·mm [assume: calibrated with the thresholds, docs/CALIBRATION.md round 3; the
+    #: source, Wehner et al. 2010, was not available]. Without it healed bone is below
+    #: εd,bone,low = 1000 µε and the callus is resorbed back to ~72 % of intact.
+    moment_x_bw_mm: float = 36.5
     moment_y_bw_mm: float = 0.0
     torque_bw_mm: float = 0.0
 
@@ -161,10 +172,14 @@ class LoadSettings:
 class RuleSettings:
     """Mechanoregulatory tissue-differentiation rules (MODEL.md §3). Strains are fractions."""
 
-    ev_cart_low: float = -0.053  # [paper, rat]
-    ev_cart_high: float = -0.012  # [paper, rat]
-    ed_cart_high: float = 0.23  # [paper, rat]
-    ed_bone_high: float = 0.29  # [paper, rat]
+    # The four calibrated thresholds [assume: ratheal's own calibration, docs/CALIBRATION.md
+    # round 3, design "R3 12" of a 32-design Latin hypercube around the paper's values]. The
+    # paper's rat values (−5.3 %, −1.2 %, 23 %, 29 % [paper]) do not reproduce the paper's
+    # outcomes with our other assumptions; they are kept as PAPER_RAT_THRESHOLDS.
+    ev_cart_low: float = -0.0589
+    ev_cart_high: float = -0.0131
+    ed_cart_high: float = 0.3519
+    ed_bone_high: float = 0.3734
     ed_cart_low: float = 0.0  # [paper, fixed]
     ed_bone_low: float = 1000e-6  # [paper, fixed]
     #: Change of a concentration per day by formation or resorption, 7 % [paper].
@@ -206,7 +221,7 @@ class RuleSettings:
         return -self.ev_cart_high
 
 
-#: Calibrated rat thresholds [paper].
+#: The default rat thresholds: ratheal's calibration (docs/CALIBRATION.md round 3).
 RAT_THRESHOLDS = RuleSettings()
 #: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
 SHEEP_THRESHOLDS = RuleSettings(
@@ -291,13 +306,15 @@ def paper_rat_settings(settings: ModelSettings | None = None) -> ModelSettings:
     project's original, pre-calibration reading of every setting the calibration screen of
     docs/CALIBRATION.md varies: axial-only load (the other five components zero), resorption
     outside each tissue's own window including bone below εd,bone,low, trace/octahedral
-    stimuli, the cubic modulus rule and a healing semi-axis of 5 mm + gap/2. The mesh, days,
-    fixator and numerics of ``settings`` are kept."""
+    stimuli, the cubic modulus rule, a healing semi-axis of 5 mm + gap/2 and the paper's
+    1 MPa connective tissue in the healing region. The mesh, days, fixator and numerics of
+    ``settings`` are kept."""
     settings = ModelSettings() if settings is None else settings
     return settings.replace(
         rules=PAPER_RAT_THRESHOLDS,
         load=LoadSettings(axial_bw=6.0, shear_x_bw=0.0, shear_y_bw=0.0, moment_x_bw_mm=0.0,
                           moment_y_bw_mm=0.0, torque_bw_mm=0.0),
-        materials=dataclasses.replace(settings.materials, modulus_rule="cubic"),
+        materials=dataclasses.replace(settings.materials, modulus_rule="cubic",
+                                      healing_connective=None),
         geometry=dataclasses.replace(settings.geometry, healing_semi_axis_base_mm=5.0),
     )

@@ -21,7 +21,16 @@ from ratheal.fe_core.rules import (
     volumetric_strain,
     volumetric_strain_from_principal,
 )
-from ratheal.fe_core.settings import RAT_THRESHOLDS, SHEEP_THRESHOLDS, RuleSettings
+from ratheal.fe_core.settings import (
+    PAPER_RAT_THRESHOLDS,
+    RAT_THRESHOLDS,
+    SHEEP_THRESHOLDS,
+    RuleSettings,
+)
+
+#: The rule mechanics are tested at the paper's rat thresholds (the numbers in these tests);
+#: the calibrated defaults differ only in the four threshold values.
+PAPER = PAPER_RAT_THRESHOLDS
 
 RATE = 0.07
 
@@ -125,7 +134,7 @@ def test_bad_shapes_and_definitions_raise() -> None:
 
 
 def test_mask_window_edges_rat() -> None:
-    r = RAT_THRESHOLDS
+    r = PAPER
     tiny = 1e-9
     # cartilage window corners inclusive, just outside exclusive
     ev = np.array([r.ev_cart_low, r.ev_cart_high, r.ev_cart_low - tiny, -0.03, -0.03, -0.03])
@@ -141,7 +150,7 @@ def test_mask_window_edges_rat() -> None:
 
 
 def test_windows_touch_only_on_shared_edge() -> None:
-    r = RAT_THRESHOLDS
+    r = PAPER
     cart, bone = formation_masks(
         np.array([-0.012, -0.012 - 1e-9, -0.012 + 1e-9]), np.array([0.05, 0.05, 0.05]), r
     )
@@ -156,7 +165,7 @@ def test_windows_touch_only_on_shared_edge() -> None:
 def test_sheep_preset_gives_different_masks() -> None:
     ev = np.array([-0.01, -0.051, -0.052, 0.0, -0.02])
     ed = np.array([0.05, 0.05, 0.05, 0.10, 0.20])
-    cr, br = formation_masks(ev, ed, RAT_THRESHOLDS)
+    cr, br = formation_masks(ev, ed, PAPER)
     cs, bs = formation_masks(ev, ed, SHEEP_THRESHOLDS)
     # εv = −1 %: bone (rat, |εv| ≤ 1.2 %) vs cartilage (sheep, εv ≤ −0.85 %)
     assert br[0] and not cr[0] and cs[0] and not bs[0]
@@ -175,7 +184,7 @@ CART_STIM = (-0.03, 0.05)  # inside the rat cartilage window only
 NONE_STIM = (0.05, 0.5)  # outside both
 
 
-def run(cb, cc, stim, days, rules=RAT_THRESHOLDS):
+def run(cb, cc, stim, days, rules=PAPER):
     cb = np.atleast_1d(np.asarray(cb, dtype=float))
     cc = np.atleast_1d(np.asarray(cc, dtype=float))
     ev = np.full(cb.shape, stim[0])
@@ -230,7 +239,7 @@ def test_own_window_resorption_of_the_other_tissue() -> None:
 
 
 def test_competition_modes_with_all_window_resorption() -> None:
-    replace = dataclasses.replace(RAT_THRESHOLDS, resorption="outside_all_windows")
+    replace = dataclasses.replace(PAPER, resorption="outside_all_windows")
     clip = dataclasses.replace(replace, competition="clip")
     # full cartilage in the bone window: replaced by bone (endochondral) or stuck (clip)
     ((cb, cc),) = run(0.0, 1.0, BONE_STIM, 1, replace)[1:]
@@ -248,7 +257,7 @@ def test_competition_modes_with_all_window_resorption() -> None:
 
 
 def test_overlap_edge_both_form_bone_first() -> None:
-    r = RAT_THRESHOLDS
+    r = PAPER
     edge = (r.ev_cart_high, 0.05)
     cart, bone = formation_masks(np.array([edge[0]]), np.array([edge[1]]), r)
     assert cart[0] and bone[0]
@@ -261,12 +270,12 @@ def test_overlap_edge_both_form_bone_first() -> None:
 @pytest.mark.parametrize(
     "rules",
     [
-        RAT_THRESHOLDS,
+        PAPER,
         SHEEP_THRESHOLDS,
-        dataclasses.replace(RAT_THRESHOLDS, resorption="outside_all_windows"),
-        dataclasses.replace(RAT_THRESHOLDS, competition="clip", resorption="outside_all_windows"),
-        dataclasses.replace(RAT_THRESHOLDS, volumetric_definition="mean"),
-        dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="maintained"),
+        dataclasses.replace(PAPER, resorption="outside_all_windows"),
+        dataclasses.replace(PAPER, competition="clip", resorption="outside_all_windows"),
+        dataclasses.replace(PAPER, volumetric_definition="mean"),
+        dataclasses.replace(PAPER, understimulated_bone="maintained"),
     ],
 )
 def test_bounds_over_200_random_days(rules: RuleSettings) -> None:
@@ -312,7 +321,7 @@ def test_dt_scales_rate() -> None:
 
 
 def test_understimulated_mask_is_bone_ev_range_below_ed_low() -> None:
-    r = RAT_THRESHOLDS
+    r = PAPER
     ev = np.array([0.0, 0.0, 0.0, -0.02, 0.02, r.ev_bone_low, r.ev_bone_high])
     ed = np.array([0.0, 0.0009, 0.001, 0.0005, 0.0005, 0.0005, 0.0005])
     expected = [True, True, False, False, False, True, True]
@@ -328,14 +337,14 @@ def test_understimulated_bone_resorbed_by_default() -> None:
 
 
 def test_understimulated_bone_maintained_variant() -> None:
-    rules = dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="maintained")
+    rules = dataclasses.replace(PAPER, understimulated_bone="maintained")
     cb0 = np.array([0.5, 0.5, 0.5, 0.5])
     cc0 = np.array([0.2, 0.2, 0.2, 0.2])
     # lazy zone, bone window, far outside (tension), cartilage window
     ev = np.array([0.0, 0.0, 0.05, -0.03])
     ed = np.array([0.0005, 0.01, 0.0005, 0.01])
     cb, cc = update_concentrations(cb0, cc0, ev, ed, rules)
-    base_b, base_c = update_concentrations(cb0, cc0, ev, ed, RAT_THRESHOLDS)
+    base_b, base_c = update_concentrations(cb0, cc0, ev, ed, PAPER)
     # only the lazy-zone element differs: bone kept, cartilage still resorbed
     np.testing.assert_allclose(cb, [0.5, base_b[1], base_b[2], base_b[3]])
     np.testing.assert_allclose(cc, base_c)
@@ -344,7 +353,7 @@ def test_understimulated_bone_maintained_variant() -> None:
 
 
 def test_understimulated_mode_validated() -> None:
-    rules = dataclasses.replace(RAT_THRESHOLDS, understimulated_bone="nonsense")
+    rules = dataclasses.replace(PAPER, understimulated_bone="nonsense")
     with pytest.raises(RathealError):
         update_concentrations(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), rules)
 
@@ -369,3 +378,29 @@ def test_paper_rat_preset_keeps_the_paper_values() -> None:
     assert load.axial_bw == 6.0
     assert (load.shear_x_bw, load.shear_y_bw, load.moment_x_bw_mm, load.moment_y_bw_mm,
             load.torque_bw_mm) == (0.0,) * 5
+    assert s.materials.healing_connective is None  # the paper's 1 MPa in the healing region
+
+
+def test_default_thresholds_are_the_documented_calibration_not_the_paper():
+    # docs/CALIBRATION.md round 3, design R3 12; the paper's values stay a preset
+    r = RAT_THRESHOLDS
+    assert (r.ev_cart_low, r.ev_cart_high, r.ed_cart_high, r.ed_bone_high) == (
+        -0.0589, -0.0131, 0.3519, 0.3734)
+    assert RuleSettings() == RAT_THRESHOLDS
+    assert dataclasses.replace(r, ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23,
+                               ed_bone_high=0.29) == PAPER_RAT_THRESHOLDS
+
+
+def test_healing_mixture_uses_the_healing_connective_tissue():
+    from ratheal.fe_core.materials import mixture_properties
+    from ratheal.fe_core.settings import MaterialSettings, TissueProperties
+
+    zero = np.zeros(2)
+    default = MaterialSettings()
+    youngs, _ = mixture_properties(zero, zero, default)
+    np.testing.assert_allclose(youngs, default.healing_connective.youngs_modulus_mpa)
+    paper = dataclasses.replace(default, healing_connective=None)
+    np.testing.assert_allclose(mixture_properties(zero, zero, paper)[0], 1.0)
+    soft = dataclasses.replace(default, healing_connective=TissueProperties(0.5, 0.4))
+    youngs, poisson = mixture_properties(zero, zero, soft)
+    np.testing.assert_allclose((youngs, poisson), ([0.5, 0.5], [0.4, 0.4]))
