@@ -342,9 +342,11 @@ def test_bad_usage_is_one_line_and_exit_code_2(args, message, monkeypatch, capsy
 def test_bad_usage_in_a_fresh_process(tmp_path):
     done = _process("simulate", "--bodyweight", "abc", "--kax", "30", "--gap", "1")
     assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr == ("error: Invalid value for '--bodyweight': Input should be a valid "
-                           "number, unable to parse string as a number (see 'ratheal simulate "
-                           "--help')\n")
+    # One line naming the option and the help command (typer's wording of why varies).
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith("error: Invalid value for '--bodyweight': ")
+    assert lines[0].endswith(" (see 'ratheal simulate --help')")
 
 
 def test_runtime_failure_is_one_line_exit_code_1_and_debug_shows_the_traceback(tmp_path):
