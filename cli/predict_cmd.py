@@ -387,6 +387,11 @@ def train_command(
         int, typer.Option("--restarts", help="Optimiser restarts per GP.")
     ] = 5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the optimiser restarts.")] = 0,
+    curve_components: Annotated[
+        int, typer.Option("--curve-components",
+                          help="Principal components of the curve model, kept when it beats "
+                               "the sigmoid of the parameter GPs on leave-one-out (0: never).")
+    ] = 5,
     output_format: Annotated[
         str, typer.Option("--format", metavar="table|json|csv", help="Output format.")
     ] = "table",
@@ -408,13 +413,16 @@ def train_command(
         raise _input_error(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
     if restarts < 0:
         raise _input_error("--restarts must be ≥ 0")
+    if curve_components < 0:
+        raise _input_error("--curve-components must be ≥ 0")
     data = data if data is not None else DEFAULT_TRAINING_TABLE
     if no_validation:
         validation = None
     elif validation is None and DEFAULT_VALIDATION_TABLE.is_file():
         validation = DEFAULT_VALIDATION_TABLE
     model, (npz_path, json_path) = train(data, out, validation=validation, kernel=kernel,
-                                         n_restarts_optimizer=restarts, random_state=seed)
+                                         n_restarts_optimizer=restarts, random_state=seed,
+                                         curve_components=curve_components)
     meta = model.metadata
     used = meta["training_data"]
     for name, info in meta["kernels"].items():
@@ -430,8 +438,20 @@ def train_command(
     for name, m in meta["metrics"]["loo"].items():
         lines.append(f"  LOO {name:>2}: Q² {m['q2']:.4f}, RMSE {m['rmse']:.3g} {m['unit']}")
     band = meta["band"]
-    lines.append(f"  band: inflation {band['inflation']:.3f}, floor {band['floor_sd_percent']:.3f}"
-                 f" % (LOO coverage {100 * band['loo_coverage']:.1f} %)")
+    curve = band.get("curve_model") or {}
+    if "selection" in curve:
+        sel = curve["selection"]
+        lines.append(f"  curve model ({curve['n_components']} components): {sel['chosen']} "
+                     f"answers (LOO median max |ΔKc| curve {sel['loo_curve']:.2f} %, sigmoid "
+                     f"{sel['loo_sigmoid']:.2f} %)")
+    if model.curve is not None:
+        lines.append(f"  band: inflation {curve['inflation']:.3f}, floor "
+                     f"{curve['floor_sd_percent']:.3f} % (LOO coverage "
+                     f"{100 * band['loo_coverage']:.1f} %)")
+    else:
+        lines.append(f"  band: inflation {band['inflation']:.3f}, floor "
+                     f"{band['floor_sd_percent']:.3f} % (LOO coverage "
+                     f"{100 * band['loo_coverage']:.1f} %)")
     lc = meta["metrics"]["loo_curves"]
     lines.append(f"  LOO curves: median max |ΔKc| {lc['median_max_abs_error_percent']:.2f} %, "
                  f"p90 {lc['p90_max_abs_error_percent']:.2f} %")

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import RathealError
+from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.gp_numpy import NumpyGP
 from ratheal.surrogate.model import SurrogateModel
 from ratheal.surrogate.transforms import FEATURES, OUTPUT_NAMES, OUTPUT_TRANSFORMS
@@ -38,7 +39,7 @@ __all__ = [
 
 FORMAT_NAME = "ratheal-surrogate"
 #: Bump when a change makes older files unreadable or their meaning different.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: Folder of the shipped model.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 #: Stem of the shipped model: ``surrogate.npz`` + ``surrogate.json``.
@@ -104,6 +105,11 @@ def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> 
                 "band_z": model.band_z,
                 "heal_level_percent": model.heal_level,
                 "horizon_days": model.horizon_days,
+                "curve": None if model.curve is None else {
+                    "n_components": model.curve.n_components,
+                    "inflation": model.curve.inflation,
+                    "floor_sd_percent": model.curve.floor_sd,
+                },
             },
         }
     )
@@ -207,6 +213,13 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
             gp.x_train.shape[1] != len(features) for gp in gps
         ):
             raise ValueError("array shapes do not match the features")
+        curve_q = q.get("curve")
+        curve = None if curve_q is None else CurveBasis.from_arrays(
+            arrays, inflation=float(curve_q["inflation"]),
+            floor_sd=float(curve_q["floor_sd_percent"]))
+        if curve is not None and (curve.n_components != int(curve_q["n_components"]) or any(
+                gp.x_train.shape[1] != len(features) for gp in curve.gps)):
+            raise ValueError("curve model arrays do not match the JSON")
         model = SurrogateModel(
             gps=gps,
             input_features=features,
@@ -220,6 +233,7 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
             path=str(stem),
             band_z=float(q["band_z"]),
             heal_level=float(q["heal_level_percent"]),
+            curve=curve,
         )
     except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         raise corrupt(f"{type(exc).__name__}: {exc}") from None

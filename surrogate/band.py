@@ -45,6 +45,7 @@ __all__ = [
     "t_heal_interval",
     "fit_residual_sd",
     "required_inflation",
+    "inflation_needed",
     "choose_inflation",
     "band_coverage",
 ]
@@ -205,12 +206,22 @@ def required_inflation(
     for i, (d, k) in enumerate(zip(days, kc, strict=True)):
         d = np.asarray(d, dtype=float)
         mean, var = _param_variance(d, y[i : i + 1], y_sd[i : i + 1])
-        e = np.asarray(k, dtype=float) - mean[0]
-        need = np.maximum(e * e / (z * z) - floor_sd * floor_sd, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = np.where(need > 0, np.sqrt(need / var[0]), 0.0)
-        out.append(c)
+        out.append(inflation_needed(np.asarray(k, dtype=float) - mean[0], var[0],
+                                    floor_sd=floor_sd, z=z))
     return np.concatenate(out) if out else np.empty(0)
+
+
+def inflation_needed(
+    residual: np.ndarray, variance: np.ndarray, *, floor_sd: float, z: float = Z95
+) -> np.ndarray:
+    """Per point, the smallest ``c`` with residual² ≤ z²(c² · variance + floor²).
+
+    0 where the floor alone covers the point; ∞ where the variance is 0 and it does not.
+    """
+    residual = np.asarray(residual, dtype=float)
+    need = np.maximum(residual * residual / (z * z) - floor_sd * floor_sd, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(need > 0, np.sqrt(need / np.asarray(variance, dtype=float)), 0.0)
 
 
 def choose_inflation(required: np.ndarray, target: float = 0.95) -> float:

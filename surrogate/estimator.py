@@ -37,7 +37,7 @@ from ratheal.surrogate.transforms import (
     scale_features,
 )
 
-__all__ = ["GPSurrogate", "KERNELS", "export_gpr"]
+__all__ = ["GPSurrogate", "KERNELS", "export_gpr", "make_kernel", "fit_gp_columns", "loo_gp"]
 
 #: Kernel names → Matérn ν (``inf`` is the RBF kernel).
 KERNELS = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5, "rbf": math.inf}
@@ -107,19 +107,9 @@ class GPSurrogate(RegressorMixin, BaseEstimator):
     # -- helpers -------------------------------------------------------------------------------
 
     def _make_kernel(self, n_features: int):
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {sorted(KERNELS)}, got {self.kernel!r}")
-        nu = KERNELS[self.kernel]
-        scale = np.full(n_features, 0.5)
-        if nu == math.inf:
-            stationary = RBF(length_scale=scale, length_scale_bounds=self.length_scale_bounds)
-        else:
-            stationary = Matern(
-                length_scale=scale, length_scale_bounds=self.length_scale_bounds, nu=nu
-            )
-        return ConstantKernel(1.0, self.constant_value_bounds) * stationary + WhiteKernel(
-            1e-3, self.noise_level_bounds
-        )
+        return make_kernel(self.kernel, n_features, length_scale_bounds=self.length_scale_bounds,
+                           constant_value_bounds=self.constant_value_bounds,
+                           noise_level_bounds=self.noise_level_bounds)
 
     def _features(self, X: np.ndarray) -> np.ndarray:
         return scale_features(feature_matrix(X, self.input_features_), self.feature_bounds_)
@@ -164,23 +154,9 @@ class GPSurrogate(RegressorMixin, BaseEstimator):
         self.feature_bounds_ = feature_bounds(self.input_features_)
         F = self._features(X)
         Z = forward_output(Y, self.output_transforms_)
-        self.gps_ = []
-        self.fit_warnings_ = []
-        for j in range(Z.shape[1]):
-            gp = GaussianProcessRegressor(
-                kernel=self._make_kernel(F.shape[1]),
-                normalize_y=self.normalize_y,
-                n_restarts_optimizer=self.n_restarts_optimizer,
-                random_state=self.random_state,
-            )
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", ConvergenceWarning)
-                self.gps_.append(gp.fit(F, Z[:, j]))
-            for w in caught:
-                if issubclass(w.category, ConvergenceWarning):
-                    self.fit_warnings_.append(f"{OUTPUT_NAMES[j]}: {w.message}")
-                else:
-                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        self.gps_, self.fit_warnings_ = fit_gp_columns(
+            F, Z, self._make_kernel, names=OUTPUT_NAMES, normalize_y=self.normalize_y,
+            n_restarts_optimizer=self.n_restarts_optimizer, random_state=self.random_state)
         return self
 
     def predict_transformed(self, X: Any, return_std: bool = True):
@@ -215,15 +191,9 @@ class GPSurrogate(RegressorMixin, BaseEstimator):
         mean, sd : ndarray, shape (n, 3)
         """
         check_is_fitted(self, "gps_")
-        means, sds = [], []
-        for gp in self.gps_:
-            n = gp.L_.shape[0]
-            k_inv = cho_solve((gp.L_, True), np.eye(n), check_finite=False)
-            diag = np.diag(k_inv)
-            y = gp.y_train_
-            means.append((y - gp.alpha_ / diag) * gp._y_train_std + gp._y_train_mean)
-            sds.append(np.sqrt(1.0 / diag) * gp._y_train_std)
-        return np.column_stack(means), np.column_stack(sds)
+        results = [loo_gp(gp) for gp in self.gps_]
+        return (np.column_stack([r[0] for r in results]),
+                np.column_stack([r[1] for r in results]))
 
     def to_numpy(self) -> list[NumpyGP]:
         """Export the fitted GPs to plain arrays (see :func:`export_gpr`)."""
@@ -240,6 +210,76 @@ class GPSurrogate(RegressorMixin, BaseEstimator):
                                     if w.startswith(f"{name}: ")]}
             for name, gp in zip(OUTPUT_NAMES, self.gps_, strict=True)
         }
+
+
+def make_kernel(
+    name: str,
+    n_features: int,
+    *,
+    length_scale_bounds: tuple[float, float],
+    constant_value_bounds: tuple[float, float],
+    noise_level_bounds: tuple[float, float],
+):
+    """``ConstantKernel · Matérn/RBF(anisotropic, ℓ₀ = 0.5) + WhiteKernel(10⁻³)``."""
+    if name not in KERNELS:
+        raise ValueError(f"kernel must be one of {sorted(KERNELS)}, got {name!r}")
+    nu = KERNELS[name]
+    scale = np.full(n_features, 0.5)
+    if nu == math.inf:
+        stationary = RBF(length_scale=scale, length_scale_bounds=length_scale_bounds)
+    else:
+        stationary = Matern(length_scale=scale, length_scale_bounds=length_scale_bounds, nu=nu)
+    return ConstantKernel(1.0, constant_value_bounds) * stationary + WhiteKernel(
+        1e-3, noise_level_bounds
+    )
+
+
+def fit_gp_columns(
+    F: np.ndarray,
+    Z: np.ndarray,
+    kernel_factory: Any,
+    *,
+    names: Any,
+    normalize_y: bool,
+    n_restarts_optimizer: int,
+    random_state: int,
+) -> tuple[list[GaussianProcessRegressor], list[str]]:
+    """One fitted ``GaussianProcessRegressor`` per column of ``Z``, and the optimiser warnings.
+
+    ``kernel_factory(n_features)`` makes a fresh kernel; warnings are prefixed ``"name: "``.
+    """
+    gps, fit_warnings = [], []
+    for j in range(Z.shape[1]):
+        gp = GaussianProcessRegressor(
+            kernel=kernel_factory(F.shape[1]),
+            normalize_y=normalize_y,
+            n_restarts_optimizer=n_restarts_optimizer,
+            random_state=random_state,
+        )
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            gps.append(gp.fit(F, Z[:, j]))
+        for w in caught:
+            if issubclass(w.category, ConvergenceWarning):
+                fit_warnings.append(f"{names[j]}: {w.message}")
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return gps, fit_warnings
+
+
+def loo_gp(gp: GaussianProcessRegressor) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form leave-one-out mean and SD of a fitted GP's training targets.
+
+    Rasmussen & Williams (2006), Eq. 5.12, at the fitted hyper-parameters:
+    ``μ₋ᵢ = yᵢ − αᵢ/[K⁻¹]ᵢᵢ``, ``σ²₋ᵢ = 1/[K⁻¹]ᵢᵢ`` (noisy observation), undone from
+    ``normalize_y``.
+    """
+    n = gp.L_.shape[0]
+    k_inv = cho_solve((gp.L_, True), np.eye(n), check_finite=False)
+    diag = np.diag(k_inv)
+    y = gp.y_train_
+    mean = (y - gp.alpha_ / diag) * gp._y_train_std + gp._y_train_mean
+    return mean, np.sqrt(1.0 / diag) * gp._y_train_std
 
 
 def export_gpr(gp: GaussianProcessRegressor) -> NumpyGP:

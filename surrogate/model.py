@@ -8,8 +8,10 @@ from typing import Any
 import numpy as np
 
 from ratheal.surrogate.band import Z95, kc_band, natural_params, t_heal_interval
+from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.gp_numpy import NumpyGP
-from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, t_heal_sigmoid
+from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal_sigmoid
+from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
 __all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR"]
@@ -46,6 +48,10 @@ class SurrogateModel:
         Provenance, settings and metrics (the ``.json`` side of the artifact).
     path : str or None
         File the model was loaded from.
+    curve : CurveBasis or None
+        Principal-component GP model of the curve (:mod:`.curve_basis`). When present it gives
+        Kc(t) and its band on the simulated days; the sigmoid of (a, b, t0) gives them after
+        the simulated horizon, and always gives t_heal and its interval.
     """
 
     gps: tuple[NumpyGP, ...]
@@ -60,6 +66,7 @@ class SurrogateModel:
     path: str | None = None
     band_z: float = Z95
     heal_level: float = HEAL_LEVEL_PERCENT
+    curve: CurveBasis | None = None
 
     def predict_transformed(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """GP posterior mean and SD of the transformed (a, b, t0), each shape (m, 3).
@@ -69,7 +76,10 @@ class SurrogateModel:
         inputs : ndarray, shape (m, 3)
             bodyweight_g, kax_n_per_mm, gap_mm (already validated, > 0).
         """
-        x = scale_features(feature_matrix(inputs, self.input_features), self.feature_bounds)
+        return self._gp_posterior(
+            scale_features(feature_matrix(inputs, self.input_features), self.feature_bounds))
+
+    def _gp_posterior(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z_mean = np.empty((x.shape[0], len(self.gps)))
         z_sd = np.empty_like(z_mean)
         for j, gp in enumerate(self.gps):
@@ -97,6 +107,8 @@ class SurrogateModel:
         a ≤ 90), as in the training data, also when it lies after the simulated days. The
         interval comes from the band's crossings of 90 % within ``T_HEAL_SEARCH_FACTOR`` times
         the simulated (or requested) days; a bound not reached there is NaN (open).
+        With a curve model, ``kc_*`` on the simulated days come from it, after them from the
+        sigmoid.
         """
         inputs = np.asarray(inputs, dtype=float)
         days = np.asarray(days, dtype=float)
@@ -105,17 +117,55 @@ class SurrogateModel:
                      for i in range(0, inputs.shape[0], CHUNK_SCENARIOS)]
             return {k: (np.concatenate([p[k] for p in parts]) if parts[0][k].ndim else parts[0][k])
                     for k in parts[0]}
-        y, y_sd = natural_params(*self.predict_transformed(inputs), self.output_transforms)
+        x = scale_features(feature_matrix(inputs, self.input_features), self.feature_bounds)
+        if self.curve is not None:
+            return self._evaluate_curve(x, days)
+        y, y_sd = natural_params(*self._gp_posterior(x), self.output_transforms)
         band = {"inflation": self.band_inflation, "floor_sd": self.band_floor_sd, "z": self.band_z}
         kc_mean, kc_lower, kc_upper, _ = kc_band(days, y, y_sd, **band)
         search = T_HEAL_SEARCH_FACTOR * max(self.horizon_days, float(days.max()))
         lo, hi = t_heal_interval(y, y_sd, horizon=search, level=self.heal_level, **band)
+        return self._assemble(y, y_sd, lo, hi, (kc_mean, kc_lower, kc_upper), search)
+
+    def _evaluate_curve(self, x: np.ndarray, days: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`evaluate` with the curve model (see :mod:`.curve_basis`).
+
+        The predicted mean curve on the simulated days is fitted by the dataset's sigmoid
+        (:func:`~.sigmoid_batch.fit_sigmoid_batch`, started from the fit of the nearest training
+        curve), which gives (a, b, t0) and t_heal by the training data's definition; their SDs
+        come from the calibrated curve covariance through the fit's gain. The t_heal interval is
+        where the band's upper and lower edges first reach the healing level on the simulated
+        days (a bound not reached by the last simulated day is NaN: later, or never). Days after
+        the simulated horizon are an extrapolation by the fitted sigmoid.
+        """
+        curve = self.curve
+        assert curve is not None
+        score_mean, score_sd = curve.scores(x)
+        sim = curve.days
+        mean_s, lower_s, upper_s, _ = curve.band(score_mean, score_sd, sim, self.band_z)
+        y, _ = fit_sigmoid_batch(sim, mean_s, starts=curve.sigmoid_starts(score_mean))
+        y_sd = curve.parameter_sd(parameter_gain(sim, y), score_sd)
+        lo = first_crossing(sim, upper_s, self.heal_level)
+        hi = first_crossing(sim, lower_s, self.heal_level)
+        inside = days <= sim[-1]
+        if inside.all() and days.shape == sim.shape and np.array_equal(days, sim):
+            curves = (mean_s, lower_s, upper_s)
+        else:
+            band = {"inflation": 1.0, "floor_sd": curve.floor_sd, "z": self.band_z}
+            curves = kc_band(days, y, y_sd, **band)[:3]
+            if inside.any():
+                part = curve.band(score_mean, score_sd, days[inside], self.band_z)[:3]
+                for full, piece in zip(curves, part, strict=True):
+                    full[:, inside] = piece
+        return self._assemble(y, y_sd, lo, hi, curves, float(sim[-1]))
+
+    def _assemble(self, y, y_sd, lo, hi, curves, search: float) -> dict[str, np.ndarray]:
         out = {name: y[:, j] for j, name in enumerate(OUTPUT_NAMES)}
         out.update({f"{name}_sd": y_sd[:, j] for j, name in enumerate(OUTPUT_NAMES)})
         out["t_heal"] = t_heal_sigmoid(y[:, 0], y[:, 1], y[:, 2], self.heal_level)
         out["t_heal_lower"] = lo
         out["t_heal_upper"] = hi
-        out["kc_mean"], out["kc_lower"], out["kc_upper"] = kc_mean, kc_lower, kc_upper
+        out["kc_mean"], out["kc_lower"], out["kc_upper"] = curves
         out["t_heal_search"] = np.asarray(search)
         return out
 
@@ -168,4 +218,6 @@ class SurrogateModel:
         }
         for name, gp in zip(OUTPUT_NAMES, self.gps, strict=True):
             arrays.update(gp.to_arrays(f"{name}__"))
+        if self.curve is not None:
+            arrays.update(self.curve.to_arrays())
         return arrays

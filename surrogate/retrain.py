@@ -383,6 +383,13 @@ def _estimator_params(current: Any, restarts: int | None) -> dict[str, Any]:
     return params
 
 
+def _curve_params(current: Any) -> dict[str, Any]:
+    """The current model's curve-model settings (the defaults for a model without them)."""
+    settings = (current.metadata.get("settings") or {}) if current is not None else {}
+    return {key: settings[key] for key in ("curve_components", "curve_selection")
+            if key in settings}
+
+
 def _seconds_per_run(records: list[dict[str, Any]]) -> float | None:
     times = [float(r["wall_seconds"]) for r in records
              if r.get("status") == "done" and isinstance(r.get("wall_seconds"), (int, float))]
@@ -544,7 +551,8 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         raise RathealError(f"only {len(data)} usable training runs (base table + model store): "
                            "at least 5 are needed; nothing was promoted")
     candidate = train_surrogate(data, estimator=GPSurrogate(**_estimator_params(current,
-                                                                                options.restarts)))
+                                                                                options.restarts)),
+                                **_curve_params(current))
     seconds["fit"] = time.perf_counter() - t0
     _stage("fitted", progress, f"refitted on {len(data)} runs ({seconds['fit']:.1f} s)")
 

@@ -23,21 +23,29 @@ from ratheal.surrogate.band import (
     Z95,
     choose_inflation,
     fit_residual_sd,
+    inflation_needed,
     kc_band,
     natural_params,
     required_inflation,
     t_heal_interval,
 )
+from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.fidelity import curve_fidelity, loo_metrics, summarize, validate
 from ratheal.surrogate.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
-from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, t_heal_sigmoid
+from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal_sigmoid
+from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch
 from ratheal.surrogate.table import CurveTable, curve_table
 from ratheal.surrogate.transforms import OUTPUT_NAMES
 
-__all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE"]
+__all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE",
+           "CURVE_COMPONENTS"]
 
 #: Share of held-out FE curve points the calibrated band should contain.
 TARGET_COVERAGE = 0.95
+#: Principal components of the curve model (0: no curve model, the sigmoid gives the curve).
+#: Same value as ``curve_estimator.DEFAULT_CURVE_COMPONENTS`` (kept here so that importing this
+#: module does not import scikit-learn).
+CURVE_COMPONENTS = 5
 
 
 def code_revision() -> str | None:
@@ -83,7 +91,47 @@ def _common_days(data: CurveTable) -> np.ndarray:
     return np.arange(0.0, np.floor(horizon) + 1.0)
 
 
+def _shares_days(data: CurveTable, days: np.ndarray) -> bool:
+    return all(d.shape == days.shape and np.array_equal(d, days) for d in data.days)
+
+
+def _fit_curve_model(
+    data: CurveTable, days: np.ndarray, est: Any, n_components: int, target_coverage: float
+) -> tuple[CurveBasis, Any, tuple[np.ndarray, np.ndarray, np.ndarray], dict[str, Any]]:
+    """Fit and calibrate the curve model; return it, the estimator, LOO band and metadata."""
+    from ratheal.surrogate.curve_estimator import CurveGP
+
+    params = {k: v for k, v in est.get_params().items() if k in CurveGP().get_params()}
+    fe = np.stack(data.kc)
+    curve_est = CurveGP(**params, n_components=n_components).fit(data.inputs, fe)
+    floor = curve_est.truncation_rms_
+    loo_mean, loo_var = curve_est.loo_curves()
+    loo_mean = np.maximum(loo_mean, 0.0)  # as the query path clips the mean curve
+    needed = inflation_needed(fe - loo_mean, loo_var, floor_sd=floor, z=Z95)
+    try:
+        inflation = choose_inflation(needed.ravel(), target_coverage)
+    except ValueError as exc:
+        raise RathealError(f"cannot calibrate the curve band on {data.source}: {exc}") from exc
+    basis = curve_est.to_basis(days, inflation=inflation, floor_sd=floor,
+                               start_params=data.params)
+    sd = np.sqrt(inflation * inflation * loo_var + floor * floor)
+    loo_band = (loo_mean, np.maximum(loo_mean - Z95 * sd, 0.0), loo_mean + Z95 * sd)
+    meta = {
+        "method": "GPs of the leading principal components of the FE curves on the simulated "
+                  "days; sd = sqrt(inflation² · Σ s_j² V_j(t)² + floor²), band = mean ± z · sd",
+        "n_components": n_components,
+        "explained_variance": float(np.sum(curve_est.explained_variance_ratio_)),
+        "inflation": inflation,
+        "floor_sd_percent": floor,
+        "floor": "RMS truncation error of the training curves",
+        "calibration": "closed-form leave-one-out of the scores on the training set",
+        "kernels": curve_est.hyperparameters(),
+    }
+    return basis, curve_est, loo_band, meta
+
+
 def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
+    """LOO fidelity records of the sigmoid-only model."""
     means, lowers, uppers, t_lo, t_hi = [], [], [], [], []
     for i, d in enumerate(data.days):
         ym, ys = y_loo[i : i + 1], y_sd_loo[i : i + 1]
@@ -100,12 +148,25 @@ def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
                           np.array(t_lo), np.array(t_hi))
 
 
+def _loo_curve_model_records(data, days, loo_band, loo_params) -> list[dict[str, Any]]:
+    """LOO fidelity records of the curve model (curves, band, and t_heal of their fits)."""
+    mean, lower, upper = loo_band
+    t_pred = t_heal_sigmoid(loo_params[:, 0], loo_params[:, 1], loo_params[:, 2],
+                            HEAL_LEVEL_PERCENT)
+    early = first_crossing(days, loo_band[2], HEAL_LEVEL_PERCENT)
+    late = first_crossing(days, loo_band[1], HEAL_LEVEL_PERCENT)
+    return curve_fidelity(data.days, data.kc, list(mean), list(lower), list(upper),
+                          data.t_heal, t_pred, early, late)
+
+
 def train_surrogate(
     training: Any,
     *,
     validation: Any = None,
     estimator: Any = None,
     target_coverage: float = TARGET_COVERAGE,
+    curve_components: int = CURVE_COMPONENTS,
+    curve_selection: str = "loo",
     return_estimator: bool = False,
 ) -> SurrogateModel | tuple[SurrogateModel, Any]:
     """Fit the surrogate on a training table and calibrate and measure it.
@@ -120,6 +181,14 @@ def train_surrogate(
         Unfitted estimator with the settings to use (default ``GPSurrogate()``).
     target_coverage : float
         Coverage of held-out (leave-one-out) FE curve points the band is calibrated to.
+    curve_components : int
+        Principal components of the curve model (:mod:`.curve_basis`). The curve model is
+        fitted and kept when its leave-one-out median max curve error is below that of the
+        sigmoid of the parameter GPs (recorded under ``band.curve_model.selection``); 0 never
+        fits it (the curve and band then come from the sigmoid of the predicted a, b, t0).
+    curve_selection : {"loo", "always"}
+        ``"loo"``: keep the curve model only when it wins on leave-one-out (above);
+        ``"always"``: keep it whenever it is fitted.
     return_estimator : bool
         Also return the fitted :class:`~ratheal.surrogate.estimator.GPSurrogate`.
 
@@ -132,6 +201,8 @@ def train_surrogate(
 
     from ratheal.surrogate.estimator import GPSurrogate
 
+    if curve_selection not in ("loo", "always"):
+        raise ValueError(f"curve_selection must be 'loo' or 'always', got {curve_selection!r}")
     data = curve_table(training, require_fit=True)
     if len(data) < 5:
         raise RathealError(f"training table {data.source} has only {len(data)} usable runs")
@@ -149,11 +220,39 @@ def train_surrogate(
     except ValueError as exc:
         raise RathealError(f"cannot calibrate the band on {data.source}: {exc}") from exc
     band = {"inflation": inflation, "floor_sd": floor, "z": Z95}
-    loo_records = _loo_curve_records(data, y_loo, y_sd_loo, band)
-
     days = _common_days(data)
+    curve, curve_meta, curve_loo = None, None, None
+    loo_records = _loo_curve_records(data, y_loo, y_sd_loo, band)
+    if curve_components and _shares_days(data, days):
+        curve, _, loo_band, curve_meta = _fit_curve_model(data, days, est, curve_components,
+                                                          target_coverage)
+        # (a, b, t0) of each LOO curve, by the dataset's multi-start fit.
+        loo_params, _ = fit_sigmoid_batch(days, loo_band[0])
+        curve_records = _loo_curve_model_records(data, days, loo_band, loo_params)
+        # Model selection on held-out (LOO) curves, never on the validation design.
+        key = "median_max_abs_error_percent"
+        sigmoid_loo, curve_loo_summary = summarize(loo_records), summarize(curve_records)
+        chosen = curve_selection == "always" or curve_loo_summary[key] < sigmoid_loo[key]
+        curve_meta["selection"] = {
+            "rule": "always" if curve_selection == "always" else
+                    f"the curve model answers when its leave-one-out {key} is lower than that "
+                    "of the sigmoid of the parameter GPs",
+            "loo_sigmoid": sigmoid_loo[key], "loo_curve": curve_loo_summary[key],
+            "chosen": "curve" if chosen else "sigmoid",
+        }
+        if chosen:
+            loo_records = curve_records
+            curve_loo = loo_metrics(data.params, loo_params, ("identity",) * len(OUTPUT_NAMES))
+        else:
+            curve = None
+    elif curve_components:
+        curve_meta = {"skipped": "the training curves do not all have the same days; the "
+                                 "curve and band come from the sigmoid of (a, b, t0)"}
+
     settings = {k: list(v) if isinstance(v, tuple) else v for k, v in est.get_params().items()}
     settings["target_coverage"] = target_coverage
+    settings["curve_components"] = curve_components
+    settings["curve_selection"] = curve_selection
     settings_text = json.dumps(settings, sort_keys=True, separators=(",", ":"))
     gps = est.to_numpy()
     prov = provenance()
@@ -180,9 +279,11 @@ def train_surrogate(
                            "at their fitted values)",
             "target_coverage": target_coverage,
             "loo_coverage": summarize(loo_records)["band_coverage"],
+            "curve_model": curve_meta,
         },
         "metrics": {
-            "loo": loo_metrics(data.params, z_loo, transforms),
+            "loo": curve_loo or loo_metrics(data.params, z_loo, transforms),
+            "loo_parameter_gps": loo_metrics(data.params, z_loo, transforms),
             "loo_curves": summarize(loo_records),
             "validation": None,
         },
@@ -197,6 +298,7 @@ def train_surrogate(
         days=days,
         horizon_days=float(max(float(d.max()) for d in data.days)),
         metadata=metadata,
+        curve=curve,
     )
     if validation is not None:
         model.metadata["metrics"]["validation"] = validate(model, validation)
@@ -208,15 +310,18 @@ def train(
     out: str | os.PathLike | None = None,
     *,
     validation: Any = None,
+    curve_components: int = CURVE_COMPONENTS,
     **settings: Any,
 ) -> tuple[SurrogateModel, tuple[Path, Path]]:
     """Train on ``data``, write ``out`` (.npz + .json; default: the shipped model's place).
 
-    ``settings`` are :class:`~ratheal.surrogate.estimator.GPSurrogate` parameters.
+    ``settings`` are :class:`~ratheal.surrogate.estimator.GPSurrogate` parameters (the curve
+    model uses the same kernel settings).
     """
     from ratheal.surrogate.estimator import GPSurrogate
 
-    model = train_surrogate(data, validation=validation, estimator=GPSurrogate(**settings))
+    model = train_surrogate(data, validation=validation, estimator=GPSurrogate(**settings),
+                            curve_components=curve_components)
     paths = save_model(model, out)
     model.path = str(paths[1].with_suffix(""))
     return model, paths

@@ -80,6 +80,7 @@ def make_table(
     deviation_percent: float = 1.0,
     point_noise_percent: float = 0.2,
     n_failed: int = 0,
+    skew_power: float = 0.0,
 ) -> pd.DataFrame:
     """Synthetic table with the columns of the real training table.
 
@@ -95,6 +96,10 @@ def make_table(
         SD of independent noise on each curve point.
     n_failed : int
         Number of extra rows with status "failed".
+    skew_power : float
+        Makes the curves asymmetric, smoothly in the inputs: each is the sigmoid raised to the
+        power 1 + ``skew_power``·u_gap·(1 − u_kax) (u: position in the log range), rescaled
+        to the same plateau — a shape no sigmoid fits, which the curve model can learn.
     """
     rng = np.random.default_rng(seed)
     rows = []
@@ -105,6 +110,10 @@ def make_table(
         t0_fe = t0 * np.exp(jitter * 0.01 * rng.standard_normal())
         base = sigmoid_curve(DAYS, a_fe, b_fe, t0_fe)
         s = base / a_fe
+        if skew_power:
+            uk = np.log(kax / 10.0) / _LOG_KAX
+            ug = np.log(gap / 0.5) / _LOG_GAP
+            base = a_fe * s ** (1.0 + skew_power * ug * (1.0 - uk))
         phase = rng.uniform(0, 2 * np.pi)
         kc = (base + deviation_percent * 4.0 * s * (1 - s) * np.sin(2 * np.pi * DAYS / 28 + phase)
               + point_noise_percent * rng.standard_normal(DAYS.size))

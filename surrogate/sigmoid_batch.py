@@ -1,0 +1,179 @@
+"""Sigmoid fits of many curves at once, in numpy (the query path's version of the dataset's fit).
+
+The training data summarise each FE curve by the least-squares sigmoid
+Kc(t) = a / (1 + exp(−(t − t0)/b)) within bounds (:func:`ratheal.training_data.fitting.fit_sigmoid`,
+SciPy's trust-region reflective method from several starts). The curve model predicts whole
+curves; to report (a, b, t0) and t_heal by the *same* definition, the predicted curves are fitted
+the same way. SciPy fits one curve per call (milliseconds each, and importing it costs a
+command-line query more than the rest of the answer), so this module fits a batch of curves in
+one vectorised Levenberg–Marquardt iteration:
+
+- the same starting points as the dataset's fit (curve maximum, half-rise day, steepest slope;
+  plateau ×1, ×1.25; rise time ×1, ×3, ×1/3; and a saturated start), each run to convergence and
+  the lowest cost kept per curve;
+- Marquardt's scaling (damping λ·diag(JᵀJ)), λ divided by 3 after an accepted step and
+  multiplied by 4 after a rejected one; steps projected onto the bounds;
+- a curve stops when a step changes its cost by less than ``rtol`` relatively, or after
+  ``max_iterations``; finished curves leave the active set, so the cost follows the slow ones.
+
+Agreement with the SciPy fit is tested on FE curves (cost, parameters and t_heal).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ratheal.surrogate.sigmoid import sigmoid_curve, sigmoid_jacobian
+from ratheal.training_data.fitting import DEFAULT_BOUNDS
+
+__all__ = ["fit_sigmoid_batch", "start_points", "parameter_gain"]
+
+
+def start_points(days: np.ndarray, curves: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """The dataset fit's starting points for each curve, shape (S, m, 3) with S = 7."""
+    m = curves.shape[0]
+    span = float(days[-1] - days[0]) or 1.0
+    a_max = curves.max(axis=1)
+    half = 0.5 * a_max
+    above = curves >= half[:, None]
+    i = np.argmax(above, axis=1)
+    has = above.any(axis=1)
+    rows = np.arange(m)
+    i_prev = np.maximum(i - 1, 0)
+    k0, k1 = curves[rows, i_prev], curves[rows, i]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(k1 != k0, (half - k0) / (k1 - k0), 0.0)
+    t_cross = days[i_prev] + frac * (days[i] - days[i_prev])
+    t_half = np.where(has & (a_max > 0) & (i > 0), t_cross,
+                      np.where(has, days[0], days[0] + 0.5 * span))
+    slope = np.gradient(curves, days, axis=1).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b_slope = np.where((slope > 0) & (a_max > 0), a_max / (4.0 * slope), span / 10.0)
+    starts = [np.column_stack([fa * a_max, fb * b_slope, t_half])
+              for fa in (1.0, 1.25) for fb in (1.0, 3.0, 1.0 / 3.0)]
+    starts.append(np.column_stack([curves.mean(axis=1), np.ones(m),
+                                   np.full(m, days[0] - 0.25 * span)]))
+    low, high = bounds[:, 0], bounds[:, 1]
+    eps = 1e-9 * (high - low)
+    return np.clip(np.stack(starts), low + eps, high - eps)
+
+
+def _residual_and_jacobian(days, y, p):
+    kc, da, db, dt0 = sigmoid_jacobian(days, p[:, 0], p[:, 1], p[:, 2])
+    return kc - y, (da, db, dt0)
+
+
+def _cost(days, y, p):
+    r = sigmoid_curve(days, p[:, 0], p[:, 1], p[:, 2]) - y
+    return 0.5 * np.einsum("ij,ij->i", r, r)
+
+
+def _normal_equations(r, cols):
+    """JᵀJ (m, 3, 3) and Jᵀr (m, 3) from the Jacobian's columns, by row sums."""
+    m = r.shape[0]
+    jtj = np.empty((m, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            jtj[:, i, j] = jtj[:, j, i] = np.einsum("ij,ij->i", cols[i], cols[j])
+    grad = np.column_stack([np.einsum("ij,ij->i", c, r) for c in cols])
+    return jtj, grad
+
+
+def _solve3(mat: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve m 3×3 systems by the adjugate (cheaper than a batched LAPACK call for small m)."""
+    a, b, c = mat[:, 0, 0], mat[:, 0, 1], mat[:, 0, 2]
+    d, e, f = mat[:, 1, 0], mat[:, 1, 1], mat[:, 1, 2]
+    g, h, i = mat[:, 2, 0], mat[:, 2, 1], mat[:, 2, 2]
+    co = np.stack([e * i - f * h, c * h - b * i, b * f - c * e,
+                   f * g - d * i, a * i - c * g, c * d - a * f,
+                   d * h - e * g, b * g - a * h, a * e - b * d], axis=1).reshape(-1, 3, 3)
+    det = a * co[:, 0, 0] + b * co[:, 1, 0] + c * co[:, 2, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.einsum("mij,mj->mi", co, rhs) / det[:, None]
+    return np.where(np.isfinite(x), x, 0.0)
+
+
+def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol):
+    p = p.copy()
+    cost = _cost(days, y, p)
+    lam = np.full(p.shape[0], 1e-3)
+    active = np.arange(p.shape[0])
+    eye = np.eye(3)
+    for _ in range(max_iterations):
+        if active.size == 0:
+            break
+        pa, ya = p[active], y[active]
+        r, cols = _residual_and_jacobian(days, ya, pa)
+        jtj, grad = _normal_equations(r, cols)
+        diag = np.einsum("mii->mi", jtj) + 1e-12
+        lhs = jtj + (lam[active, None] * diag)[:, :, None] * eye
+        step = -_solve3(lhs, grad)
+        trial = np.clip(pa + step, low, high)
+        new_cost = _cost(days, ya, trial)
+        old = cost[active]
+        better = new_cost < old
+        p[active[better]] = trial[better]
+        cost[active[better]] = new_cost[better]
+        lam[active] = np.where(better, lam[active] / 3.0, lam[active] * 4.0)
+        change = np.abs(old - np.where(better, new_cost, old))
+        done = (better & (change <= rtol * np.maximum(old, 1e-30))) | (lam[active] > 1e12)
+        active = active[~done]
+    return p, cost
+
+
+def fit_sigmoid_batch(
+    days: np.ndarray,
+    curves: np.ndarray,
+    *,
+    starts: np.ndarray | None = None,
+    bounds=DEFAULT_BOUNDS,
+    max_iterations: int = 100,
+    rtol: float = 1e-10,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares sigmoid of each curve within ``bounds`` (vectorised).
+
+    Parameters
+    ----------
+    days : ndarray, shape (T,)
+    curves : ndarray, shape (m, T)
+        Kc(t) in % of intact.
+    starts : ndarray, shape (m, 3), optional
+        One starting point per curve (e.g. the fit of the nearest training curve). Default: the
+        dataset fit's seven starting points (:func:`start_points`), lowest cost kept.
+    bounds : three (low, high) pairs
+        Bounds of a (%), b (days), t0 (days); default those of the dataset's fit.
+
+    Returns
+    -------
+    params : ndarray, shape (m, 3)
+        a, b, t0.
+    cost : ndarray, shape (m,)
+        ½ Σ residual² at the fit.
+    """
+    days = np.asarray(days, dtype=float)
+    curves = np.atleast_2d(np.asarray(curves, dtype=float))
+    box = np.asarray(bounds, dtype=float)
+    low, high = box[:, 0], box[:, 1]
+    if starts is not None:
+        start = np.clip(np.asarray(starts, dtype=float).reshape(-1, 3), low, high)
+        return _levenberg_marquardt(days, curves, start, low, high, max_iterations, rtol)
+    points = start_points(days, curves, box)
+    n_starts, m = points.shape[:2]
+    flat_p, flat_c = _levenberg_marquardt(days, np.tile(curves, (n_starts, 1)),
+                                          points.reshape(-1, 3), low, high, max_iterations, rtol)
+    cost = flat_c.reshape(n_starts, m)
+    best = np.argmin(cost, axis=0)
+    params = flat_p.reshape(n_starts, m, 3)[best, np.arange(m)]
+    return params, cost[best, np.arange(m)]
+
+
+def parameter_gain(days: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Linear map from a curve perturbation to the fitted (a, b, t0), shape (m, 3, T).
+
+    G = (JᵀJ)⁻¹Jᵀ at the fit (Gauss–Newton): a small change δKc(t) of the fitted curve moves
+    the parameters by G·δKc, so a curve covariance Σ gives the parameter covariance G Σ Gᵀ.
+    """
+    _, cols = _residual_and_jacobian(days, np.zeros((params.shape[0], days.size)), params)
+    jtj, _ = _normal_equations(np.zeros_like(cols[0]), cols)
+    jtj += 1e-12 * np.einsum("mii->mi", jtj)[:, :, None] * np.eye(3) + 1e-300 * np.eye(3)
+    return np.linalg.solve(jtj, np.stack(cols, axis=1))
