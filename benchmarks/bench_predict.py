@@ -46,17 +46,28 @@ sys.argv = ["ratheal", *sys.argv[1:]]
 app.main()
 """
 
-#: Baseline: the scikit-learn models from joblib, predicting the same curve.
+#: Baseline: the scikit-learn models from joblib, predicting the same curve. With a curve model
+#: (docs/SURROGATE.md §4b) the curve comes from the CurveGP and (a, b, t0) from the training
+#: data's SciPy sigmoid fit of it — the same work as the numpy query path.
 BASELINE = """
 import json, sys
 import joblib
 import numpy as np
 est = joblib.load(sys.argv[1])
-z, s = est.predict_transformed(np.array([[400.0, 50.0, 1.0]]))
-a, b, t0 = est.predict(np.array([[400.0, 50.0, 1.0]]))[0]
+x = np.array([[400.0, 50.0, 1.0]])
 days = np.arange(85.0)
-kc = a / (1.0 + np.exp(-(days - t0) / b))
-print(json.dumps({"a": a, "b": b, "t0": t0, "sd": s[0].tolist(), "kc_mean": kc.tolist()}))
+z, s = est.predict_transformed(x)
+if len(sys.argv) > 2:
+    from ratheal.training_data.fitting import fit_sigmoid
+    curve_est = joblib.load(sys.argv[2])
+    kc = curve_est.predict(x)[0]
+    _, score_sd = curve_est.predict_scores(x)
+    fit = fit_sigmoid(days, kc)
+    a, b, t0 = fit.a, fit.b, fit.t0
+else:
+    a, b, t0 = est.predict(x)[0]
+    kc = a / (1.0 + np.exp(-(days - t0) / b))
+print(json.dumps({"a": a, "b": b, "t0": t0, "sd": s[0].tolist(), "kc_mean": list(kc)}))
 """
 
 
@@ -139,13 +150,25 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     model, est = train_surrogate(table, estimator=GPSurrogate(), return_estimator=True)
     fit_s = time.perf_counter() - start
     n_train = model.metadata["training_data"]["n_used"]
-    print(f"fitted 3 GPs on {n_train} runs in {fit_s:.1f} s (settings {est.get_params()})")
+    kind = (f"curve model ({model.curve.n_components} components)" if model.curve is not None
+            else "sigmoid of the parameter GPs")
+    print(f"fitted on {n_train} runs in {fit_s:.1f} s; answering: {kind}")
 
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
         stem = Path(tmp) / "surrogate"
         save_model(model, stem)
         joblib.dump(est, Path(tmp) / "sklearn_gps.joblib")
+        baseline_args = [str(Path(tmp) / "sklearn_gps.joblib")]
+        if model.curve is not None:
+            from ratheal.surrogate.curve_estimator import CurveGP
+            from ratheal.surrogate.table import curve_table
+
+            data = curve_table(table, require_fit=True)
+            curve_est = CurveGP(n_components=model.curve.n_components).fit(
+                data.inputs, np.stack(data.kc))
+            joblib.dump(curve_est, Path(tmp) / "sklearn_curve_gps.joblib")
+            baseline_args.append(str(Path(tmp) / "sklearn_curve_gps.joblib"))
         loaded = load_model(stem)
 
         for _ in range(100):
@@ -166,12 +189,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
         cli, how = _cli_command(stem, env)
         cli_s = _process_seconds(cli, opts.repeat, env)
-        base_s = _process_seconds([sys.executable, "-c", BASELINE,
-                                   str(Path(tmp) / "sklearn_gps.joblib")], opts.repeat, env)
+        base_s = _process_seconds([sys.executable, "-c", BASELINE, *baseline_args],
+                                  opts.repeat, env)
 
     figures = {
         "data": source,
         "n_training_runs": n_train,
+        "answering_model": kind,
         "single_ms": single_ms,
         "batch_10k_s": batch_s,
         "cli_process_s": cli_s,

@@ -436,7 +436,13 @@ def train_command(
              f"(sha256 {used['sha256'][:12]}…; {used['n_failed']} failed, "
              f"{sum(used['dropped'].values())} dropped)"]
     for name, m in meta["metrics"]["loo"].items():
-        lines.append(f"  LOO {name:>2}: Q² {m['q2']:.4f}, RMSE {m['rmse']:.3g} {m['unit']}")
+        line = (f"  LOO {name:>2}: Q² {m['q2']:.4f}, RMSE {m['rmse']:.3g} {m['unit']}"
+                + (f", median |error| {m['median_abs_error']:.3g}"
+                   if "median_abs_error" in m else ""))
+        if m.get("q2_identified") is not None:
+            line += (f"; over the {m['n_identified']} runs with t0 ≤ the last day: Q² "
+                     f"{m['q2_identified']:.4f}, RMSE {m['rmse_identified']:.3g}")
+        lines.append(line)
     band = meta["band"]
     curve = band.get("curve_model") or {}
     if "selection" in curve:

@@ -181,24 +181,41 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
     }
 
 
+def _q2(y: np.ndarray, resid: np.ndarray) -> float | None:
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    return 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 and y.size > 1 else None
+
+
 def loo_metrics(
-    y_true: np.ndarray, z_loo_mean: np.ndarray, transforms: Sequence[str]
+    y_true: np.ndarray,
+    z_loo_mean: np.ndarray,
+    transforms: Sequence[str],
+    identified: np.ndarray | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Q² and RMSE per output of leave-one-out predictions, in natural units.
 
     Q² = 1 − Σ(yᵢ − ŷ₋ᵢ)² / Σ(yᵢ − ȳ)², where ŷ₋ᵢ is the LOO prediction back-transformed to
-    natural units (for log-modelled outputs the exp of the LOO mean).
+    natural units (for log-modelled outputs the exp of the LOO mean). With ``identified`` (a
+    boolean mask of runs whose sigmoid parameters the FE curve determines, e.g. t0 within the
+    simulated days), Q² and RMSE are also given over those runs (``q2_identified`` …): a curve
+    that rises only after the horizon has an a and t0 at the whim of the fit, which dominate the
+    sums otherwise.
     """
     y_hat = inverse_output(z_loo_mean, transforms)
     out = {}
     for j, name in enumerate(OUTPUT_NAMES):
         resid = y_true[:, j] - y_hat[:, j]
-        ss_tot = float(np.sum((y_true[:, j] - y_true[:, j].mean()) ** 2))
         out[name] = {
-            "q2": 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else None,
+            "q2": _q2(y_true[:, j], resid),
             "rmse": float(np.sqrt(np.mean(resid**2))),
             "max_abs_error": float(np.max(np.abs(resid))),
+            "median_abs_error": float(np.median(np.abs(resid))),
             "unit": _UNITS[name],
             "transform": transforms[j],
         }
+        if identified is not None and np.any(identified):
+            r = resid[identified]
+            out[name].update({"q2_identified": _q2(y_true[identified, j], r),
+                              "rmse_identified": float(np.sqrt(np.mean(r**2))),
+                              "n_identified": int(np.sum(identified))})
     return out

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ratheal.surrogate.sigmoid import sigmoid_curve, sigmoid_jacobian
+from ratheal.surrogate.sigmoid import sigmoid_curve
 from ratheal.training_data.fitting import DEFAULT_BOUNDS
 
 __all__ = ["fit_sigmoid_batch", "start_points", "parameter_gain"]
@@ -58,9 +58,13 @@ def start_points(days: np.ndarray, curves: np.ndarray, bounds: np.ndarray) -> np
     return np.clip(np.stack(starts), low + eps, high - eps)
 
 
-def _residual_and_jacobian(days, y, p):
-    kc, da, db, dt0 = sigmoid_jacobian(days, p[:, 0], p[:, 1], p[:, 2])
-    return kc - y, (da, db, dt0)
+def _jacobian(days, p):
+    """Sigmoid values (m, T) and Jacobian (m, T, 3) with respect to (a, b, t0)."""
+    a, b, t0 = p[:, 0, None], p[:, 1, None], p[:, 2, None]
+    u = (days - t0) / b
+    s = 0.5 * (1.0 + np.tanh(0.5 * u))
+    slope = a * s * (1.0 - s) / b  # dKc/dt = −dKc/dt0;  dKc/db = −slope · u
+    return a * s, np.stack([s, -slope * u, -slope], axis=-1)
 
 
 def _cost(days, y, p):
@@ -68,19 +72,13 @@ def _cost(days, y, p):
     return 0.5 * np.einsum("ij,ij->i", r, r)
 
 
-def _normal_equations(r, cols):
-    """JᵀJ (m, 3, 3) and Jᵀr (m, 3) from the Jacobian's columns, by row sums."""
-    m = r.shape[0]
-    jtj = np.empty((m, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            jtj[:, i, j] = jtj[:, j, i] = np.einsum("ij,ij->i", cols[i], cols[j])
-    grad = np.column_stack([np.einsum("ij,ij->i", c, r) for c in cols])
-    return jtj, grad
-
-
 def _solve3(mat: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve m 3×3 systems by the adjugate (cheaper than a batched LAPACK call for small m)."""
+    """Solve m 3×3 systems: LAPACK for a few, the adjugate (vectorised) for many."""
+    if mat.shape[0] <= 32:
+        try:
+            return np.linalg.solve(mat, rhs[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            pass
     a, b, c = mat[:, 0, 0], mat[:, 0, 1], mat[:, 0, 2]
     d, e, f = mat[:, 1, 0], mat[:, 1, 1], mat[:, 1, 2]
     g, h, i = mat[:, 2, 0], mat[:, 2, 1], mat[:, 2, 2]
@@ -99,25 +97,31 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol):
     lam = np.full(p.shape[0], 1e-3)
     active = np.arange(p.shape[0])
     eye = np.eye(3)
+    everyone = True  # while all curves are active, skip the fancy indexing
     for _ in range(max_iterations):
         if active.size == 0:
             break
-        pa, ya = p[active], y[active]
-        r, cols = _residual_and_jacobian(days, ya, pa)
-        jtj, grad = _normal_equations(r, cols)
-        diag = np.einsum("mii->mi", jtj) + 1e-12
-        lhs = jtj + (lam[active, None] * diag)[:, :, None] * eye
-        step = -_solve3(lhs, grad)
-        trial = np.clip(pa + step, low, high)
+        pa, ya = (p, y) if everyone else (p[active], y[active])
+        kc, jac = _jacobian(days, pa)
+        jac_t = jac.transpose(0, 2, 1)
+        jtj = jac_t @ jac
+        grad = (jac_t @ (kc - ya)[:, :, None])[:, :, 0]
+        lam_a = lam if everyone else lam[active]
+        lhs = jtj + (lam_a[:, None] * (np.einsum("mii->mi", jtj) + 1e-12))[:, :, None] * eye
+        trial = np.clip(pa - _solve3(lhs, grad), low, high)
         new_cost = _cost(days, ya, trial)
-        old = cost[active]
+        old = cost.copy() if everyone else cost[active]
         better = new_cost < old
-        p[active[better]] = trial[better]
-        cost[active[better]] = new_cost[better]
-        lam[active] = np.where(better, lam[active] / 3.0, lam[active] * 4.0)
-        change = np.abs(old - np.where(better, new_cost, old))
-        done = (better & (change <= rtol * np.maximum(old, 1e-30))) | (lam[active] > 1e12)
-        active = active[~done]
+        idx = active[better]
+        p[idx] = trial[better]
+        cost[idx] = new_cost[better]
+        lam_a = np.where(better, lam_a / 3.0, lam_a * 4.0)
+        lam[active] = lam_a
+        change = old - np.where(better, new_cost, old)
+        done = (better & (change <= rtol * np.maximum(old, 1e-30))) | (lam_a > 1e12)
+        if done.any():
+            active = active[~done]
+            everyone = False
     return p, cost
 
 
@@ -173,7 +177,8 @@ def parameter_gain(days: np.ndarray, params: np.ndarray) -> np.ndarray:
     G = (JᵀJ)⁻¹Jᵀ at the fit (Gauss–Newton): a small change δKc(t) of the fitted curve moves
     the parameters by G·δKc, so a curve covariance Σ gives the parameter covariance G Σ Gᵀ.
     """
-    _, cols = _residual_and_jacobian(days, np.zeros((params.shape[0], days.size)), params)
-    jtj, _ = _normal_equations(np.zeros_like(cols[0]), cols)
+    _, jac = _jacobian(days, params)
+    jac_t = jac.transpose(0, 2, 1)
+    jtj = jac_t @ jac
     jtj += 1e-12 * np.einsum("mii->mi", jtj)[:, :, None] * np.eye(3) + 1e-300 * np.eye(3)
-    return np.linalg.solve(jtj, np.stack(cols, axis=1))
+    return np.linalg.solve(jtj, jac_t)

@@ -91,6 +91,15 @@ def _common_days(data: CurveTable) -> np.ndarray:
     return np.arange(0.0, np.floor(horizon) + 1.0)
 
 
+def _identified(data: CurveTable, days: np.ndarray) -> np.ndarray:
+    """Runs whose sigmoid the FE curve determines: half-rise day t0 within the simulated days
+    and the plateau a below its fit bound."""
+    from ratheal.training_data.fitting import DEFAULT_BOUNDS
+
+    a_max = DEFAULT_BOUNDS[0][1]
+    return (data.params[:, 2] <= float(days[-1])) & (data.params[:, 0] < 0.99 * a_max)
+
+
 def _shares_days(data: CurveTable, days: np.ndarray) -> bool:
     return all(d.shape == days.shape and np.array_equal(d, days) for d in data.days)
 
@@ -242,7 +251,8 @@ def train_surrogate(
         }
         if chosen:
             loo_records = curve_records
-            curve_loo = loo_metrics(data.params, loo_params, ("identity",) * len(OUTPUT_NAMES))
+            curve_loo = loo_metrics(data.params, loo_params, ("identity",) * len(OUTPUT_NAMES),
+                                    identified=_identified(data, days))
         else:
             curve = None
     elif curve_components:
@@ -282,8 +292,10 @@ def train_surrogate(
             "curve_model": curve_meta,
         },
         "metrics": {
-            "loo": curve_loo or loo_metrics(data.params, z_loo, transforms),
-            "loo_parameter_gps": loo_metrics(data.params, z_loo, transforms),
+            "loo": curve_loo or loo_metrics(data.params, z_loo, transforms,
+                                            identified=_identified(data, days)),
+            "loo_parameter_gps": loo_metrics(data.params, z_loo, transforms,
+                                             identified=_identified(data, days)),
             "loo_curves": summarize(loo_records),
             "validation": None,
         },
