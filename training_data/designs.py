@@ -12,7 +12,6 @@ columns are allowed and ignored). The shipped designs live in ``training_data/de
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import math
 import os
@@ -20,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ratheal.fe_core.csv_rows import read_csv_rows
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
 
@@ -232,71 +232,22 @@ def read_design_csv(path: str | os.PathLike[str], name: str | None = None) -> De
         (1-based, the header not counted), the file line and the column.
     """
     file = Path(path)
-    try:
-        raw = file.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read design file {file}: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"design file {file} is not UTF-8 text") from None
-    rows = csv.reader(text.splitlines())
-    header: list[str] | None = None
-    header_line = 0
+    _, rows = read_csv_rows(file, DESIGN_COLUMNS, what="design file")
     scenarios: list[Scenario] = []
     seen: dict[tuple[float, float, float], int] = {}
-    data_row = 0
-    for line_no, fields in enumerate(rows, start=1):
-        if not fields or all(not f.strip() for f in fields):
-            continue
-        if header is None:
-            header = [f.strip() for f in fields]
-            header_line = line_no
-            missing = [c for c in DESIGN_COLUMNS if c not in header]
-            if missing:
-                raise InputError(
-                    f"{file}: line {line_no} (header): missing column(s) {', '.join(missing)}; "
-                    f"a design CSV needs the columns {', '.join(DESIGN_COLUMNS)}"
-                )
-            continue
-        data_row += 1
-        where = f"{file}: data row {data_row} (line {line_no})"
-        if len(fields) != len(header):
-            raise InputError(f"{where}: expected {len(header)} fields, got {len(fields)}")
-        values = {}
-        for column in DESIGN_COLUMNS:
-            cell = fields[header.index(column)].strip()
-            values[column] = _parse_value(cell, f"{where}, column {column}")
-        scenario = Scenario(**values)
+    for row in rows:
+        scenario = Scenario(**{c: row.number(c, positive=True) for c in DESIGN_COLUMNS})
         key = _point(scenario)
         if key in seen:
-            raise InputError(f"{where}: duplicates data row {seen[key]}")
-        seen[key] = data_row
+            raise InputError(f"{row.where}: duplicates data row {seen[key]}")
+        seen[key] = row.data_row
         scenarios.append(scenario)
-    if header is None:
-        raise InputError(f"{file}: empty design file (no header line)")
-    if not scenarios:
-        raise InputError(f"{file}: no data rows after the header (line {header_line})")
     return Design(
         name=name or file.stem,
         scenarios=tuple(scenarios),
         path=str(file),
-        sha256=hashlib.sha256(raw).hexdigest(),
+        sha256=hashlib.sha256(file.read_bytes()).hexdigest(),
     )
-
-
-def _parse_value(cell: str, where: str) -> float:
-    if not cell:
-        raise InputError(f"{where}: missing value")
-    try:
-        value = float(cell)
-    except ValueError:
-        raise InputError(f"{where}: not a number: {cell!r}") from None
-    if not math.isfinite(value):
-        raise InputError(f"{where}: not a finite number: {cell!r}")
-    if value <= 0:
-        raise InputError(f"{where}: must be > 0, got {cell}")
-    return value
 
 
 def resolve_design(spec: str | os.PathLike[str]) -> Design:
