@@ -91,7 +91,7 @@ def _solve3(mat: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(x), x, 0.0)
 
 
-def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol):
+def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9):
     p = p.copy()
     cost = _cost(days, y, p)
     lam = np.full(p.shape[0], 1e-3)
@@ -109,6 +109,7 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol):
         lam_a = lam if everyone else lam[active]
         lhs = jtj + (lam_a[:, None] * (np.einsum("mii->mi", jtj) + 1e-12))[:, :, None] * eye
         trial = np.clip(pa - _solve3(lhs, grad), low, high)
+        tiny = np.all(np.abs(trial - pa) <= xtol * (np.abs(pa) + xtol), axis=1)
         new_cost = _cost(days, ya, trial)
         old = cost.copy() if everyone else cost[active]
         better = new_cost < old
@@ -118,7 +119,7 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol):
         lam_a = np.where(better, lam_a / 3.0, lam_a * 4.0)
         lam[active] = lam_a
         change = old - np.where(better, new_cost, old)
-        done = (better & (change <= rtol * np.maximum(old, 1e-30))) | (lam_a > 1e12)
+        done = (better & (change <= rtol * np.maximum(old, 1e-30))) | tiny | (lam_a > 1e12)
         if done.any():
             active = active[~done]
             everyone = False
