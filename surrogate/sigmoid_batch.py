@@ -126,6 +126,43 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9)
     return p, cost
 
 
+def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1e-9):
+    """:func:`_levenberg_marquardt` for one curve on 1-D arrays (fewer numpy calls a step;
+    the same steps and stopping rules, so the same result to round-off)."""
+    a, b, t0 = (float(v) for v in p)
+    r = a * (0.5 * (1.0 + np.tanh(0.5 * (days - t0) / b))) - y
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    eye = np.eye(3)
+    for _ in range(max_iterations):
+        u = (days - t0) / b
+        s = 0.5 * (1.0 + np.tanh(0.5 * u))
+        slope = a * s * (1.0 - s) / b
+        jac = np.column_stack([s, -slope * u, -slope])
+        jtj = jac.T @ jac
+        grad = jac.T @ (a * s - y)
+        try:
+            step = np.linalg.solve(jtj + lam * (np.diag(jtj) + 1e-12) * eye, grad)
+        except np.linalg.LinAlgError:
+            step = np.zeros(3)
+        trial = np.minimum(np.maximum(np.array([a, b, t0]) - step, low), high)
+        tiny = bool(np.all(np.abs(trial - (a, b, t0)) <= xtol * (np.abs((a, b, t0)) + xtol)))
+        ta, tb, tt0 = (float(v) for v in trial)
+        r = ta * (0.5 * (1.0 + np.tanh(0.5 * (days - tt0) / tb))) - y
+        new_cost = 0.5 * float(r @ r)
+        better = new_cost < cost
+        change = cost - new_cost if better else 0.0
+        old = cost
+        if better:
+            a, b, t0, cost = ta, tb, tt0, new_cost
+            lam /= 3.0
+        else:
+            lam *= 4.0
+        if (better and change <= rtol * max(old, 1e-30)) or tiny or lam > 1e12:
+            break
+    return np.array([[a, b, t0]]), np.array([cost])
+
+
 def fit_sigmoid_batch(
     days: np.ndarray,
     curves: np.ndarray,
@@ -161,6 +198,9 @@ def fit_sigmoid_batch(
     low, high = box[:, 0], box[:, 1]
     if starts is not None:
         start = np.clip(np.asarray(starts, dtype=float).reshape(-1, 3), low, high)
+        if start.shape[0] == 1:
+            return _levenberg_marquardt_one(days, curves[0], start[0], low, high,
+                                            max_iterations, rtol)
         return _levenberg_marquardt(days, curves, start, low, high, max_iterations, rtol)
     points = start_points(days, curves, box)
     n_starts, m = points.shape[:2]

@@ -108,6 +108,10 @@ def test_single_start_fit_from_a_nearby_fit_reaches_the_same_optimum():
     single, cost_single = fit_sigmoid_batch(DAYS.astype(float), curves, starts=nearby)
     ok = cost_single <= cost_multi * (1 + 1e-6) + 1e-12
     assert ok.mean() >= 0.95
+    # One curve at a time takes the 1-D code path: the same steps, the same result.
+    for i in range(0, len(data), 7):
+        one, _ = fit_sigmoid_batch(DAYS.astype(float), curves[i : i + 1], starts=nearby[i : i + 1])
+        np.testing.assert_allclose(one[0], single[i], rtol=1e-12)
 
 
 def test_parameter_gain_matches_finite_differences():
