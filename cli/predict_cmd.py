@@ -388,10 +388,11 @@ def train_command(
     ] = 5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the optimiser restarts.")] = 0,
     curve_components: Annotated[
-        int, typer.Option("--curve-components",
-                          help="Principal components of the curve model, kept when it beats "
-                               "the sigmoid of the parameter GPs on leave-one-out (0: never).")
-    ] = 5,
+        int | None, typer.Option("--curve-components",
+                                 help="Principal components of the curve model (default 5), "
+                                      "kept when it beats the sigmoid of the parameter GPs on "
+                                      "leave-one-out (0: never).")
+    ] = None,
     output_format: Annotated[
         str, typer.Option("--format", metavar="table|json|csv", help="Output format.")
     ] = "table",
@@ -413,6 +414,10 @@ def train_command(
         raise _input_error(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
     if restarts < 0:
         raise _input_error("--restarts must be ≥ 0")
+    from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS
+
+    if curve_components is None:
+        curve_components = DEFAULT_CURVE_COMPONENTS
     if curve_components < 0:
         raise _input_error("--curve-components must be ≥ 0")
     data = data if data is not None else DEFAULT_TRAINING_TABLE

@@ -34,7 +34,12 @@ import numpy as np
 
 from ratheal.surrogate.gp_numpy import NumpyGP
 
-__all__ = ["CurveBasis"]
+__all__ = ["CurveBasis", "DEFAULT_CURVE_COMPONENTS"]
+
+#: Principal components of the curve model [assume: surrogate]. Five hold > 99.9 % of the
+#: variance of the FE training curves; by leave-one-out 3 / 5 / 8 components give a median max
+#: curve error of 6.93 / 6.32 / 6.20 % of intact (docs/SURROGATE.md §10).
+DEFAULT_CURVE_COMPONENTS = 5
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,7 +13,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 
-from ratheal.surrogate.curve_basis import CurveBasis
+from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
 from ratheal.surrogate.estimator import (
     GPSurrogate,
     export_gpr,
@@ -30,10 +30,6 @@ from ratheal.surrogate.transforms import (
 )
 
 __all__ = ["CurveGP", "DEFAULT_CURVE_COMPONENTS"]
-
-#: Principal components of the curve model [assume: surrogate]. Five hold > 99.9 % of the
-#: variance of the training curves; more add GPs of scores that are mostly noise.
-DEFAULT_CURVE_COMPONENTS = 5
 
 
 class CurveGP(RegressorMixin, BaseEstimator):

@@ -29,7 +29,7 @@ from ratheal.surrogate.band import (
     required_inflation,
     t_heal_interval,
 )
-from ratheal.surrogate.curve_basis import CurveBasis
+from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
 from ratheal.surrogate.fidelity import curve_fidelity, loo_metrics, summarize, validate
 from ratheal.surrogate.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
 from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal_sigmoid
@@ -43,9 +43,7 @@ __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_CO
 #: Share of held-out FE curve points the calibrated band should contain.
 TARGET_COVERAGE = 0.95
 #: Principal components of the curve model (0: no curve model, the sigmoid gives the curve).
-#: Same value as ``curve_estimator.DEFAULT_CURVE_COMPONENTS`` (kept here so that importing this
-#: module does not import scikit-learn).
-CURVE_COMPONENTS = 5
+CURVE_COMPONENTS = DEFAULT_CURVE_COMPONENTS
 
 
 def code_revision() -> str | None:
@@ -106,8 +104,8 @@ def _shares_days(data: CurveTable, days: np.ndarray) -> bool:
 
 def _fit_curve_model(
     data: CurveTable, days: np.ndarray, est: Any, n_components: int, target_coverage: float
-) -> tuple[CurveBasis, Any, tuple[np.ndarray, np.ndarray, np.ndarray], dict[str, Any]]:
-    """Fit and calibrate the curve model; return it, the estimator, LOO band and metadata."""
+) -> tuple[CurveBasis, tuple[np.ndarray, np.ndarray, np.ndarray], dict[str, Any]]:
+    """Fit and calibrate the curve model; return it, its LOO band and its metadata."""
     from ratheal.surrogate.curve_estimator import CurveGP
 
     params = {k: v for k, v in est.get_params().items() if k in CurveGP().get_params()}
@@ -136,7 +134,7 @@ def _fit_curve_model(
         "calibration": "closed-form leave-one-out of the scores on the training set",
         "kernels": curve_est.hyperparameters(),
     }
-    return basis, curve_est, loo_band, meta
+    return basis, loo_band, meta
 
 
 def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
@@ -162,8 +160,8 @@ def _loo_curve_model_records(data, days, loo_band, loo_params) -> list[dict[str,
     mean, lower, upper = loo_band
     t_pred = t_heal_sigmoid(loo_params[:, 0], loo_params[:, 1], loo_params[:, 2],
                             HEAL_LEVEL_PERCENT)
-    early = first_crossing(days, loo_band[2], HEAL_LEVEL_PERCENT)
-    late = first_crossing(days, loo_band[1], HEAL_LEVEL_PERCENT)
+    early = first_crossing(days, upper, HEAL_LEVEL_PERCENT)
+    late = first_crossing(days, lower, HEAL_LEVEL_PERCENT)
     return curve_fidelity(data.days, data.kc, list(mean), list(lower), list(upper),
                           data.t_heal, t_pred, early, late)
 
@@ -233,7 +231,7 @@ def train_surrogate(
     curve, curve_meta, curve_loo = None, None, None
     loo_records = _loo_curve_records(data, y_loo, y_sd_loo, band)
     if curve_components and _shares_days(data, days):
-        curve, _, loo_band, curve_meta = _fit_curve_model(data, days, est, curve_components,
+        curve, loo_band, curve_meta = _fit_curve_model(data, days, est, curve_components,
                                                           target_coverage)
         # (a, b, t0) of each LOO curve, by the dataset's multi-start fit.
         loo_params, _ = fit_sigmoid_batch(days, loo_band[0])

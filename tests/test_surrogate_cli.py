@@ -227,3 +227,24 @@ def test_parse_days():
     for bad in ("0:inf", "nan:3", "5:1", "1:2:0", "", "a", "1:2:3:4", "0:1e9:1e-3"):
         with pytest.raises(InputError, match="--days"):
             parse_days(bad)
+
+
+def test_train_curve_components_option(tmp_path):
+    make_table(grid_inputs(3, 3, 3), seed=8).to_parquet(tmp_path / "train.parquet")
+    base = ["train", "--data", str(tmp_path / "train.parquet"), "--restarts", "0",
+            "--no-validation"]
+    bad = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "x"),
+                                         "--curve-components", "-1"])
+    # Through the console entry point this is "error: ..." and exit code 2 (tests/test_cli.py).
+    assert "--curve-components must be ≥ 0" in str(bad.exception)
+    assert not (tmp_path / "x.npz").exists()
+    none = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "n"),
+                                          "--curve-components", "0"])
+    assert none.exit_code == 0, none.output
+    assert load_model(tmp_path / "n").curve is None and "curve model" not in none.output
+    auto = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "a")])
+    assert auto.exit_code == 0, auto.output
+    meta = load_model(tmp_path / "a").metadata
+    assert meta["settings"]["curve_components"] == 5
+    assert "curve model (5 components)" in auto.output
+    assert meta["band"]["curve_model"]["selection"]["chosen"] in auto.output
