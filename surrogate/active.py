@@ -1,10 +1,11 @@
 """Active learning: the next FE runs, where the surrogate is least certain (numpy; SciPy's Sobol).
 
 Score of a scenario: the largest standard deviation over the simulated days of the surrogate's
-Kc(t) that the GP posteriors of (a, b, t0) carry (the band's parameter part, calibrated
-inflation included, floor excluded since no run removes it), in % of intact:
+Kc(t) that the GP posteriors carry (the band's GP part, calibrated inflation included, floor
+excluded since no run removes it), in % of intact — of the model that answers queries:
 
-    score(x) = max_t  c · sqrt(var_param(x, t))          (see :mod:`ratheal.surrogate.band`)
+    score(x) = max_t  c · sqrt(var_param(x, t))          sigmoid of (a, b, t0), :mod:`.band`
+    score(x) = max_t  c · sqrt(Σ_j s_j(x)² V_j(t)²)      curve model, :mod:`.curve_basis`
 
 Candidates are a scrambled Sobol sequence over the paper's validity range (bodyweight and gap
 uniform, Kax uniform in log space, as the validation design). Runs are chosen one at a time,
@@ -144,9 +145,18 @@ def _days(model: SurrogateModel) -> np.ndarray:
 
 def _scores(model: SurrogateModel, z_mean: np.ndarray, z_sd: np.ndarray,
             days: np.ndarray) -> np.ndarray:
+    curve = model.curve
+    if curve is not None:  # z_* are the scores of the principal components
+        _, comps = curve.basis_at(days)
+        return curve.inflation * np.sqrt((z_sd * z_sd) @ (comps * comps)).max(axis=1)
     y, y_sd = natural_params(z_mean, z_sd, model.output_transforms)
     sd = kc_band(days, y, y_sd, inflation=model.band_inflation, floor_sd=0.0)[3]
     return sd.max(axis=1)
+
+
+def _answering_gps(model: SurrogateModel) -> tuple:
+    """The GPs whose posterior makes the Kc band: the curve model's if it has one."""
+    return model.curve.gps if model.curve is not None else model.gps
 
 
 def kc_sd(model: SurrogateModel, inputs: np.ndarray) -> np.ndarray:
@@ -157,9 +167,10 @@ def kc_sd(model: SurrogateModel, inputs: np.ndarray) -> np.ndarray:
     """
     x = scale_features(feature_matrix(np.asarray(inputs, dtype=float), model.input_features),
                        model.feature_bounds)
-    z_mean = np.empty((x.shape[0], len(model.gps)))
+    gps = _answering_gps(model)
+    z_mean = np.empty((x.shape[0], len(gps)))
     z_sd = np.empty_like(z_mean)
-    for j, gp in enumerate(model.gps):
+    for j, gp in enumerate(gps):
         z_mean[:, j] = gp.predict(x)
         v = gp.kernel(x) @ gp.l_inv.T
         var = gp.constant - np.einsum("ij,ij->i", v, v)
@@ -243,16 +254,17 @@ def select_runs(
         np.empty((0, 3))
     x = np.vstack([features(pool), extra])  # candidates, then observed runs (never picked)
     days = _days(model)
-    z_mean = np.empty((n, len(model.gps)))
+    gps = _answering_gps(model)
+    z_mean = np.empty((n, len(gps)))
     covs, scales = [], []
-    for j, gp in enumerate(model.gps):
+    for j, gp in enumerate(gps):
         z_mean[:, j] = gp.predict(x[:n])
         v = gp.kernel(x) @ gp.l_inv.T
         covs.append(gp.cross_kernel(x, x) - v @ v.T)  # latent posterior covariance (normalised)
         scales.append(gp.y_std)
 
     def observe(i: int) -> None:
-        for c, gp in zip(covs, model.gps, strict=True):
+        for c, gp in zip(covs, gps, strict=True):
             col = c[:, i].copy()
             c -= np.outer(col, col) / (col[i] + gp.noise)
 

@@ -163,8 +163,18 @@ def test_posterior_update_of_a_pick_is_exact(small_model):
     assert np.all(updated <= np.diag(cov) + 1e-12) and updated[i] < 0.9 * cov[i, i]
 
 
-def test_selection_goes_where_the_surrogate_is_least_certain(small_model):
-    model, table = small_model
+@pytest.fixture(scope="module")
+def small_curve_model():
+    """The same grid with the curve model kept (its GPs make the band, so the selection)."""
+    table = make_table(grid_inputs(3, 3, 3), seed=8)
+    return train_surrogate(table, estimator=GPSurrogate(n_restarts_optimizer=0),
+                           curve_selection="always"), table
+
+
+@pytest.mark.parametrize("which", ["small_model", "small_curve_model"])
+def test_selection_goes_where_the_surrogate_is_least_certain(which, request):
+    model, table = request.getfixturevalue(which)
+    assert (model.curve is not None) == (which == "small_curve_model")
     existing = table[["bodyweight_g", "kax_n_per_mm", "gap_mm"]].to_numpy(float)
     sel = select_runs(model, 6, existing=existing, seed=11, pool_size=512)
     picks = np.array([[s.bodyweight_g, s.kax_n_per_mm, s.gap_mm] for s in sel.scenarios])
