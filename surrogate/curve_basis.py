@@ -19,8 +19,9 @@ N(m_j, s_j²) the curve variance is Σ_j s_j² V_j(t)², and the band is
 
 with r the RMS truncation error of the training curves (what k components leave out) and c
 calibrated on closed-form leave-one-out predictions, as for the sigmoid band
-(:mod:`ratheal.surrogate.band`). The GPs of (a, b, t0) stay: they give the paper's parameters,
-their SDs and t_heal (the 90 % day of the sigmoid, the definition of the training data).
+(:mod:`ratheal.surrogate.band`). The paper's parameters (a, b, t0), their SDs and t_heal are
+then those of the sigmoid fitted to the predicted curve (:mod:`.sigmoid_batch`), the definition
+of the training data; the GPs of (a, b, t0) answer only when the curve model is not kept.
 
 Days between simulated days are interpolated linearly (the simulated days are daily); days after
 the simulated horizon are not covered by this model (the caller extrapolates with the sigmoid).

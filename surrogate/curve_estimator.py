@@ -16,23 +16,21 @@ from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
 from ratheal.surrogate.estimator import (
     GPSurrogate,
+    _GPSettingsMixin,
     export_gpr,
     fit_gp_columns,
     loo_gp,
-    make_kernel,
 )
 from ratheal.surrogate.transforms import (
     DEFAULT_FEATURES,
     check_features,
     feature_bounds,
-    feature_matrix,
-    scale_features,
 )
 
 __all__ = ["CurveGP", "DEFAULT_CURVE_COMPONENTS"]
 
 
-class CurveGP(RegressorMixin, BaseEstimator):
+class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     """GP regression of whole Kc(t) curves through their leading principal components.
 
     ``X`` has the columns (bodyweight_g, kax_n_per_mm, gap_mm); ``Y`` holds one curve per row,
@@ -83,9 +81,6 @@ class CurveGP(RegressorMixin, BaseEstimator):
         self.noise_level_bounds = noise_level_bounds
         self.normalize_y = normalize_y
 
-    def _features(self, X: np.ndarray) -> np.ndarray:
-        return scale_features(feature_matrix(X, self.input_features_), self.feature_bounds_)
-
     def fit(self, X: Any, Y: Any) -> CurveGP:
         """Fit the principal components and one GP per score.
 
@@ -126,11 +121,6 @@ class CurveGP(RegressorMixin, BaseEstimator):
             names=[f"pc{j}" for j in range(k)], normalize_y=self.normalize_y,
             n_restarts_optimizer=self.n_restarts_optimizer, random_state=self.random_state)
         return self
-
-    def _make_kernel(self, n_features: int):
-        return make_kernel(self.kernel, n_features, length_scale_bounds=self.length_scale_bounds,
-                           constant_value_bounds=self.constant_value_bounds,
-                           noise_level_bounds=self.noise_level_bounds)
 
     def predict_scores(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and SD of the scores, each shape (m, k)."""

@@ -43,7 +43,20 @@ __all__ = ["GPSurrogate", "KERNELS", "export_gpr", "make_kernel", "fit_gp_column
 KERNELS = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5, "rbf": math.inf}
 
 
-class GPSurrogate(RegressorMixin, BaseEstimator):
+class _GPSettingsMixin:
+    """Kernel and feature scaling from the GP settings that :class:`GPSurrogate` and
+    :class:`~ratheal.surrogate.curve_estimator.CurveGP` share (same parameter names)."""
+
+    def _make_kernel(self, n_features: int):
+        return make_kernel(self.kernel, n_features, length_scale_bounds=self.length_scale_bounds,
+                           constant_value_bounds=self.constant_value_bounds,
+                           noise_level_bounds=self.noise_level_bounds)
+
+    def _features(self, X: np.ndarray) -> np.ndarray:
+        return scale_features(feature_matrix(X, self.input_features_), self.feature_bounds_)
+
+
+class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     """Gaussian-process regression of the sigmoid parameters (a, b, t0) on a scenario.
 
     ``X`` has the columns (bodyweight_g, kax_n_per_mm, gap_mm); ``Y`` has the columns
@@ -105,14 +118,6 @@ class GPSurrogate(RegressorMixin, BaseEstimator):
         self.normalize_y = normalize_y
 
     # -- helpers -------------------------------------------------------------------------------
-
-    def _make_kernel(self, n_features: int):
-        return make_kernel(self.kernel, n_features, length_scale_bounds=self.length_scale_bounds,
-                           constant_value_bounds=self.constant_value_bounds,
-                           noise_level_bounds=self.noise_level_bounds)
-
-    def _features(self, X: np.ndarray) -> np.ndarray:
-        return scale_features(feature_matrix(X, self.input_features_), self.feature_bounds_)
 
     @staticmethod
     def _check_inputs(X: np.ndarray) -> None:

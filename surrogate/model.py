@@ -50,8 +50,8 @@ class SurrogateModel:
         File the model was loaded from.
     curve : CurveBasis or None
         Principal-component GP model of the curve (:mod:`.curve_basis`). When present it gives
-        Kc(t) and its band on the simulated days; the sigmoid of (a, b, t0) gives them after
-        the simulated horizon, and always gives t_heal and its interval.
+        Kc(t), its band and the t_heal interval on the simulated days; a, b, t0 and t_heal are
+        the sigmoid fit of its mean curve, which also extends the curve past the horizon.
     """
 
     gps: tuple[NumpyGP, ...]

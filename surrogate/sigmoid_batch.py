@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ratheal.surrogate.sigmoid import sigmoid_curve
+from ratheal.surrogate.sigmoid import sigmoid_curve, sigmoid_jacobian
 from ratheal.training_data.fitting import DEFAULT_BOUNDS
 
 __all__ = ["fit_sigmoid_batch", "start_points", "parameter_gain"]
@@ -60,11 +60,8 @@ def start_points(days: np.ndarray, curves: np.ndarray, bounds: np.ndarray) -> np
 
 def _jacobian(days, p):
     """Sigmoid values (m, T) and Jacobian (m, T, 3) with respect to (a, b, t0)."""
-    a, b, t0 = p[:, 0, None], p[:, 1, None], p[:, 2, None]
-    u = (days - t0) / b
-    s = 0.5 * (1.0 + np.tanh(0.5 * u))
-    slope = a * s * (1.0 - s) / b  # dKc/dt = −dKc/dt0;  dKc/db = −slope · u
-    return a * s, np.stack([s, -slope * u, -slope], axis=-1)
+    kc, da, db, dt0 = sigmoid_jacobian(days, p[:, 0], p[:, 1], p[:, 2])
+    return kc, np.stack([da, db, dt0], axis=-1)
 
 
 def _cost(days, y, p):
@@ -130,17 +127,15 @@ def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1
     """:func:`_levenberg_marquardt` for one curve on 1-D arrays (fewer numpy calls a step;
     the same steps and stopping rules, so the same result to round-off)."""
     a, b, t0 = (float(v) for v in p)
-    r = a * (0.5 * (1.0 + np.tanh(0.5 * (days - t0) / b))) - y
+    r = sigmoid_curve(days, a, b, t0) - y
     cost = 0.5 * float(r @ r)
     lam = 1e-3
     eye = np.eye(3)
     for _ in range(max_iterations):
-        u = (days - t0) / b
-        s = 0.5 * (1.0 + np.tanh(0.5 * u))
-        slope = a * s * (1.0 - s) / b
-        jac = np.column_stack([s, -slope * u, -slope])
+        kc, *cols = sigmoid_jacobian(days, a, b, t0)
+        jac = np.column_stack(cols)
         jtj = jac.T @ jac
-        grad = jac.T @ (a * s - y)
+        grad = jac.T @ (kc - y)
         try:
             step = np.linalg.solve(jtj + lam * (np.diag(jtj) + 1e-12) * eye, grad)
         except np.linalg.LinAlgError:
@@ -148,7 +143,7 @@ def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1
         trial = np.minimum(np.maximum(np.array([a, b, t0]) - step, low), high)
         tiny = bool(np.all(np.abs(trial - (a, b, t0)) <= xtol * (np.abs((a, b, t0)) + xtol)))
         ta, tb, tt0 = (float(v) for v in trial)
-        r = ta * (0.5 * (1.0 + np.tanh(0.5 * (days - tt0) / tb))) - y
+        r = sigmoid_curve(days, ta, tb, tt0) - y
         new_cost = 0.5 * float(r @ r)
         better = new_cost < cost
         change = cost - new_cost if better else 0.0

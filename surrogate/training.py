@@ -36,6 +36,7 @@ from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal
 from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch
 from ratheal.surrogate.table import CurveTable, curve_table
 from ratheal.surrogate.transforms import OUTPUT_NAMES
+from ratheal.training_data.fitting import DEFAULT_BOUNDS
 
 __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE",
            "CURVE_COMPONENTS"]
@@ -92,8 +93,6 @@ def _common_days(data: CurveTable) -> np.ndarray:
 def _identified(data: CurveTable, days: np.ndarray) -> np.ndarray:
     """Runs whose sigmoid the FE curve determines: half-rise day t0 within the simulated days
     and the plateau a below its fit bound."""
-    from ratheal.training_data.fitting import DEFAULT_BOUNDS
-
     a_max = DEFAULT_BOUNDS[0][1]
     return (data.params[:, 2] <= float(days[-1])) & (data.params[:, 0] < 0.99 * a_max)
 
