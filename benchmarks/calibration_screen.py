@@ -28,6 +28,10 @@ Usage::
     python benchmarks/calibration_screen.py --screen custom \
         --variant "moment_x 60:load.moment_x_bw_mm=60"                  # named ad-hoc variants
     python benchmarks/calibration_screen.py --screen lhs --designs 24   # threshold LHS
+    python benchmarks/calibration_screen.py --screen round4 --base current --designs 24
+                                                        # thresholds + stimulus radius
+    python benchmarks/calibration_screen.py --screen round4 --base current --designs 16 \
+        --seed 7 --bounds stimulus_radius_mm=0.95:1.25 ed_bone_high=0.10:0.20   # refine a box
     python benchmarks/calibration_screen.py --screen chosen --base paper --resolution default
     python benchmarks/calibration_screen.py --screen trends --base current
     python benchmarks/calibration_screen.py --screen round2             # softer initial tissue
@@ -129,28 +133,35 @@ def load_variants(s) -> dict[str, Any]:
     return out
 
 
-def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
-    """Latin hypercube of the four calibrated thresholds around the paper's rat values."""
+def _lhs(bounds: dict[str, tuple[float, float]], designs: int, seed: int):
+    """Latin-hypercube rows (dicts name → value, rounded to 4 decimals) inside ``bounds``."""
     import numpy as np
     from scipy.stats import qmc
 
-    bounds = {  # [assume] ranges: roughly ±40 % around the paper's rat values
-        "ev_cart_low": (-0.075, -0.035),
-        "ev_cart_high": (-0.018, -0.006),
-        "ed_cart_high": (0.14, 0.32),
-        "ed_bone_high": (0.10, 0.40),
-    }
-    sample = qmc.LatinHypercube(d=len(bounds), seed=seed).random(designs)
-    lo = np.array([b[0] for b in bounds.values()])
-    hi = np.array([b[1] for b in bounds.values()])
-    values = lo + sample * (hi - lo)
-    out = {}
-    for i, row in enumerate(values):
-        kw = {k: float(round(v, 4)) for k, v in zip(bounds, row, strict=True)}
-        name = (f"LHS {i:02d}: {100 * kw['ev_cart_low']:.2f}/{100 * kw['ev_cart_high']:.2f}/"
-                f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %")
-        out[name] = _rules(s, **kw)
-    return out
+    names = list(bounds)
+    lo = np.array([bounds[n][0] for n in names])
+    hi = np.array([bounds[n][1] for n in names])
+    values = lo + qmc.LatinHypercube(d=len(names), seed=seed).random(designs) * (hi - lo)
+    return [dict(zip(names, (float(round(v, 4)) for v in row), strict=True)) for row in values]
+
+
+def _threshold_label(kw: dict[str, float]) -> str:
+    return (f"{100 * kw['ev_cart_low']:.2f}/{100 * kw['ev_cart_high']:.2f}/"
+            f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %")
+
+
+LHS_BOUNDS = {  # [assume] ranges: roughly ±40 % around the paper's rat values
+    "ev_cart_low": (-0.075, -0.035),
+    "ev_cart_high": (-0.018, -0.006),
+    "ed_cart_high": (0.14, 0.32),
+    "ed_bone_high": (0.10, 0.40),
+}
+
+
+def lhs_variants(s, designs: int, seed: int) -> dict[str, Any]:
+    """Latin hypercube of the four calibrated thresholds around the paper's rat values."""
+    return {f"LHS {i:02d}: {_threshold_label(kw)}": _rules(s, **kw)
+            for i, kw in enumerate(_lhs(LHS_BOUNDS, designs, seed))}
 
 
 ROUND3_BOUNDS = {  # [assume] ranges; the round-2 closest set (0.01 MPa, 40 BW·mm) inside
@@ -166,22 +177,33 @@ ROUND3_BOUNDS = {  # [assume] ranges; the round-2 closest set (0.01 MPa, 40 BW·
 def round3_variants(s, designs: int, seed: int) -> dict[str, Any]:
     """Round 3: Latin hypercube of the four calibrated thresholds together with the bending
     moment normal to the fixator plane and the initial (connective) tissue modulus."""
-    import numpy as np
-    from scipy.stats import qmc
-
-    names = list(ROUND3_BOUNDS)
-    lo = np.array([ROUND3_BOUNDS[n][0] for n in names])
-    hi = np.array([ROUND3_BOUNDS[n][1] for n in names])
-    values = lo + qmc.LatinHypercube(d=len(names), seed=seed).random(designs) * (hi - lo)
     out = {}
-    for i, row in enumerate(values):
-        kw = dict(zip(names, (float(round(v, 4)) for v in row), strict=True))
+    for i, kw in enumerate(_lhs(ROUND3_BOUNDS, designs, seed)):
         moment = round(kw.pop("moment_x_bw_mm"), 1)
         e_conn = float(f"{10 ** kw.pop('log10_connective_e_mpa'):.3g}")
-        name = (f"R3 {i:02d}: {100 * kw['ev_cart_low']:.2f}/{100 * kw['ev_cart_high']:.2f}/"
-                f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %, "
-                f"M {moment:g}, E {e_conn:g}")
+        name = f"R3 {i:02d}: {_threshold_label(kw)}, M {moment:g}, E {e_conn:g}"
         out[name] = _load(_connective(_rules(s, **kw), e_conn), moment_x_bw_mm=moment)
+    return out
+
+
+ROUND4_BOUNDS = {  # [assume] ranges, wider than round 3's: averaging lowers the peak stimuli
+    "ev_cart_low": (-0.10, -0.035),
+    "ev_cart_high": (-0.03, -0.006),
+    "ed_cart_high": (0.14, 0.50),
+    "ed_bone_high": (0.10, 0.50),
+    "stimulus_radius_mm": (0.6, 1.5),
+}
+
+
+def round4_variants(s, designs: int, seed: int,
+                    bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+    """Round 4: the four thresholds together with the stimulus length scale (load and tissue
+    moduli as the defaults of round 3); ``bounds`` overrides ranges of ``ROUND4_BOUNDS``."""
+    out = {}
+    for i, kw in enumerate(_lhs({**ROUND4_BOUNDS, **(bounds or {})}, designs, seed)):
+        kw["stimulus_radius_mm"] = round(kw["stimulus_radius_mm"], 2)
+        name = f"R4 {i:02d}: {_threshold_label(kw)}, R {kw['stimulus_radius_mm']:g} mm"
+        out[name] = _rules(s, **kw)
     return out
 
 
@@ -384,7 +406,7 @@ SCREENS: dict[str, Callable] = {}
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--screen", default="drivers", choices=(
-        "drivers", "load", "ifm", "lhs", "round3", "chosen", "trends", "custom", "round2",
+        "drivers", "load", "ifm", "lhs", "round3", "round4", "chosen", "trends", "custom", "round2",
         "round2-ifm",
         "round2-bending"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
@@ -404,6 +426,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="Young's modulus of the connective tissue of the base (ν unchanged)")
     p.add_argument("--variant", action="append", default=[], metavar="NAME:SETTINGS",
                    help="custom screen: 'name:section.field=value,section.field=value'")
+    p.add_argument("--bounds", nargs="*", default=[], metavar="FIELD=LOW:HIGH",
+                   help="round4: override a range, e.g. stimulus_radius_mm=0.9:1.3")
     p.add_argument("--timing", action="store_true",
                    help="time 2 runs: loky 2 workers x 1 thread vs sequential x 2 threads")
     p.add_argument("--json", type=Path, help="also write the records and scores here")
@@ -437,6 +461,10 @@ def main(argv: list[str] | None = None) -> int:
         variants = lhs_variants(base, args.designs, args.seed)
     elif args.screen == "round3":
         variants = round3_variants(base, args.designs, args.seed)
+    elif args.screen == "round4":
+        variants = round4_variants(base, args.designs, args.seed, dict(
+            (b.partition("=")[0], tuple(float(v) for v in b.partition("=")[2].split(":")))
+            for b in args.bounds))
     elif args.screen == "custom":
         variants = {}
         for spec in args.variant:
@@ -450,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     pairs = [(variants[n], sc) for n in names for sc in (RIGID, FLEXIBLE)]
     recs = run_all(pairs, args.jobs, args.threads, args.cache)
     grouped = [(recs[2 * i], recs[2 * i + 1]) for i in range(len(names))]
-    if args.screen in ("lhs", "round3"):
+    if args.screen in ("lhs", "round3", "round4"):
         order = sorted(range(len(names)), key=lambda i: evaluate(*grouped[i])["score"])
         names = [names[i] for i in order]
         grouped = [grouped[i] for i in order]

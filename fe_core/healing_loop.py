@@ -39,6 +39,7 @@ from ratheal.fe_core.result import REGIONS, HealingResult
 from ratheal.fe_core.rules import stimuli, update_concentrations
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
+from ratheal.fe_core.smoothing import neighbourhood_average_matrix
 from ratheal.fe_core.solver import make_solver
 
 __all__ = ["simulate", "HealingModel", "intact_reference_ei"]
@@ -100,6 +101,16 @@ class HealingModel:
             for code, name in REGION_NAMES.items()
             if name in REGIONS
         }
+        centroids = self.mesh.nodes[self.mesh.elements[self.healing, :4]].mean(axis=1)
+        self.stimulus_average = neighbourhood_average_matrix(
+            centroids, volumes[self.healing], s.rules.stimulus_radius_mm)
+
+    def stimuli(self, strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """εv, εd the rules see in each healing element (averaged over the stimulus radius)."""
+        ev, ed = stimuli(strain[self.healing], self.settings.rules)
+        if self.stimulus_average is not None:
+            ev, ed = self.stimulus_average @ ev, self.stimulus_average @ ed
+        return ev, ed
 
     def properties(self, c_bone: np.ndarray, c_cart: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per-element E and ν for healing-region concentrations."""
@@ -201,7 +212,7 @@ def simulate(
             fractions[region]["connective"].append(1.0 - bone - cart)
         u_full = space.expand(x[:, 0])
         strain = model.operator.strains(u_full)
-        ev, ed = stimuli(strain[model.healing], settings.rules)
+        ev, ed = model.stimuli(strain)
         if exporter is not None:
             exporter.write(day, c_bone, c_cart, youngs, strain, ev, ed, u_full)
         if day < days:

@@ -209,6 +209,13 @@ class RuleSettings:
     #: Frost-mechanostat maintenance reading]: neither formed nor resorbed there. Cartilage is
     #: treated the same in both modes.
     understimulated_bone: Literal["resorbed", "maintained"] = "resorbed"
+    #: Length scale of the stimuli, mm [assume; the paper's rules act on each element's own
+    #: strain]. With a radius R > 0 the rules see, in every healing-region element, the
+    #: volume-weighted mean of εv and εd over the healing-region elements whose centroids lie
+    #: within R of its centroid (``fe_core.smoothing``). Element-wise rules have no length
+    #: scale, so their outcome depends on the mesh (docs/HEALING.md, "Mesh dependence");
+    #: 0 = the paper's element-wise rules.
+    stimulus_radius_mm: float = 0.0
 
     @property
     def ev_bone_low(self) -> float:
@@ -236,7 +243,7 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
     ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23, ed_bone_high=0.29,
     ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
     distortional_definition="octahedral", competition="bone_replaces_cartilage",
-    resorption="outside_own_window", understimulated_bone="resorbed",
+    resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
 )
 
 
@@ -295,9 +302,28 @@ def settings_to_dict(settings: Any) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(settings)))
 
 
+#: Settings added after model version 2, with the value that reproduces the earlier model.
+#: :func:`settings_hash` leaves such a field out while it holds that value, so the run keys of
+#: the shipped dataset stay valid when a neutral field is added (section, field) → value.
+HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {("rules", "stimulus_radius_mm"): 0.0}
+
+
+def _without_neutral_fields(data: dict[str, Any]) -> dict[str, Any]:
+    """Drop the neutral-valued late fields from a ModelSettings (or RuleSettings) dict."""
+    for (section, name), neutral in HASH_NEUTRAL_VALUES.items():
+        container = data.get(section, data)
+        if isinstance(container, dict) and name in container and container[name] == neutral:
+            del container[name]
+    return data
+
+
 def settings_hash(settings: Any) -> str:
-    """Stable SHA-256 (hex, 16 chars) of a settings dataclass, independent of dict order."""
-    text = json.dumps(settings_to_dict(settings), sort_keys=True, separators=(",", ":"))
+    """Stable SHA-256 (hex, 16 chars) of a settings dataclass, independent of dict order.
+
+    Fields of :data:`HASH_NEUTRAL_VALUES` are left out while they hold their neutral value.
+    """
+    data = _without_neutral_fields(settings_to_dict(settings))
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

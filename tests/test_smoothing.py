@@ -1,0 +1,55 @@
+"""The stimulus length scale (``RuleSettings.stimulus_radius_mm``, ``fe_core.smoothing``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ratheal.fe_core import Scenario, simulate
+from ratheal.fe_core.settings import MeshSettings, ModelSettings, settings_hash
+from ratheal.fe_core.smoothing import neighbourhood_average_matrix
+
+
+def _with_radius(settings: ModelSettings, radius_mm: float) -> ModelSettings:
+    return settings.replace(rules=dataclasses.replace(settings.rules,
+                                                      stimulus_radius_mm=radius_mm))
+
+
+def test_average_matches_brute_force_and_keeps_constants():
+    rng = np.random.default_rng(3)
+    centroids = rng.uniform(0.0, 3.0, size=(200, 3))
+    volumes = rng.uniform(0.1, 1.0, size=200)
+    values = rng.normal(size=200)
+    w = neighbourhood_average_matrix(centroids, volumes, 0.8)
+    assert np.allclose(w.sum(axis=1), 1.0)
+    assert np.allclose(w @ np.full(200, 2.5), 2.5)
+    for i in (0, 17, 199):
+        near = np.linalg.norm(centroids - centroids[i], axis=1) <= 0.8
+        expected = (volumes[near] * values[near]).sum() / volumes[near].sum()
+        assert (w @ values)[i] == pytest.approx(expected, rel=1e-12)
+
+
+def test_zero_radius_is_no_averaging_and_bad_radius_is_refused():
+    centroids = np.zeros((3, 3))
+    assert neighbourhood_average_matrix(centroids, np.ones(3), 0.0) is None
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="stimulus radius"):
+            neighbourhood_average_matrix(centroids, np.ones(3), bad)
+
+
+def test_neutral_radius_keeps_the_run_keys_of_model_version_2():
+    settings = ModelSettings()
+    assert settings_hash(settings) == "234b4a2db6ca7936"  # key of the shipped dataset's runs
+    assert settings_hash(_with_radius(settings, 1.0)) != settings_hash(settings)
+
+
+def test_radius_below_the_element_spacing_reproduces_the_element_wise_rules():
+    short = ModelSettings(mesh=MeshSettings("coarse"), days=6)
+    scenario = Scenario(400.0, 30.0, 1.0)
+    plain = simulate(scenario, short)
+    tiny = simulate(scenario, _with_radius(short, 1e-6))  # each element averages only itself
+    smoothed = simulate(scenario, _with_radius(short, 1.0))
+    assert tiny.kc_percent == plain.kc_percent
+    assert not np.allclose(smoothed.kc_percent[1:], plain.kc_percent[1:], atol=0.01)
