@@ -203,7 +203,12 @@ def round4_variants(s, designs: int, seed: int,
     for i, kw in enumerate(_lhs({**ROUND4_BOUNDS, **(bounds or {})}, designs, seed)):
         kw["stimulus_radius_mm"] = round(kw["stimulus_radius_mm"], 2)
         name = f"R4 {i:02d}: {_threshold_label(kw)}, R {kw['stimulus_radius_mm']:g} mm"
-        out[name] = _rules(s, **kw)
+        variant = s
+        if "moment_x_bw_mm" in kw:  # optional: the bending moment normal to the fixator plane
+            moment = round(kw.pop("moment_x_bw_mm"), 1)
+            name += f", M {moment:g}"
+            variant = _load(s, moment_x_bw_mm=moment)
+        out[name] = _rules(variant, **kw)
     return out
 
 
