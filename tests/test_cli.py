@@ -156,12 +156,12 @@ def test_simulate_command(fake_fe, tmp_path):
 
 
 def test_grid_commands(tmp_path):
-    design = write_design_csv(training_grid()[::28], tmp_path / "four.csv")
+    design = write_design_csv(training_grid()[::42], tmp_path / "four.csv")
     common = ["--design", str(design), "--store", str(tmp_path / "s"), "--simulator", GRID_SIM,
               "--days", "30"]
     designs = _json(runner.invoke(APP, ["grid", "designs", "--out", str(tmp_path / "d"),
                                         "--format", "json"]), "grid designs")
-    assert designs["train"]["scenarios"] == 112 and designs["validation"]["scenarios"] == 24
+    assert designs["train"]["scenarios"] == 168 and designs["validation"]["scenarios"] == 24
     assert len(_csv(runner.invoke(APP, ["grid", "designs", "--out", str(tmp_path / "d"),
                                         "--format", "csv"]))) == 2
     run = _json(runner.invoke(APP, ["grid", "run", *common, "-q", "--jobs", "1", "--format",

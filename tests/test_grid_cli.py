@@ -45,13 +45,14 @@ def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
 
 
 def _design(tmp_path: Path, count: int) -> Path:
-    return write_design_csv(training_grid()[:: 112 // count][:count], tmp_path / "kill.csv")
+    grid = training_grid()
+    return write_design_csv(grid[:: len(grid) // count][:count], tmp_path / "kill.csv")
 
 
 def test_designs_command(grid_app, tmp_path: Path) -> None:
     result = CliRunner().invoke(grid_app, ["grid", "designs", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
-    assert "train: 112 scenarios" in result.output
+    assert "train: 168 scenarios" in result.output
     assert len(read_design_csv(tmp_path / "validation.csv")) == 24
 
 

@@ -48,8 +48,11 @@ DESIGNS_DIR = Path(__file__).resolve().parent / "designs"
 #: Names accepted by :func:`resolve_design` besides a path.
 NAMED_DESIGNS = ("train", "validation")
 
-#: Training-grid levels. BW: 4 levels, 100 g apart, spanning 250–550 g [paper range].
-TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 450.0, 550.0)
+#: Training-grid levels. BW: every 100 g over 250–550 g [paper range], plus 400 and 500 g
+#: (added in model-version-2 data, session 4): between 350 and 550 g the FE response changes
+#: from healing to stalled unions and back within one 100 g step (docs/DATA.md §6), and the
+#: surrogate's worst validation errors sat there (docs/SURROGATE.md §10).
+TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 400.0, 450.0, 500.0, 550.0)
 #: Kax: 7 log-spaced levels from 10 to 119 N/mm (ratio ≈ 1.51), rounded to 0.01 N/mm.
 TRAIN_KAX_LEVELS = 7
 #: Gap: 0.5–2 mm in 0.5 mm steps (1 and 2 mm are the gaps of the paper's Fig. 6).
@@ -101,7 +104,7 @@ def _kax_levels(count: int) -> list[float]:
 
 
 def training_grid() -> list[Scenario]:
-    """The training grid: BW × Kax (log-spaced) × gap, 4 × 7 × 4 = 112 scenarios.
+    """The training grid: BW × Kax (log-spaced) × gap, 6 × 7 × 4 = 168 scenarios.
 
     Returns
     -------
