@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -82,6 +84,9 @@ def simulate_command(
     = "default",
     thresholds: Annotated[str, typer.Option(help="Tissue rules: rat (calibrated defaults), "
                                             "paper-rat (the paper's values) or sheep.")] = "rat",
+    stimulus_radius: Annotated[float, typer.Option(
+        help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
+             "this radius (0 = element-wise, the default; docs/HEALING.md).")] = 0.0,
     output_format: Annotated[str, typer.Option("--format", help="table, json or csv.")] = "table",
     out: Annotated[Path | None, typer.Option(help="Write the result to this file instead of "
                                              "stdout.")] = None,
@@ -116,6 +121,10 @@ def simulate_command(
         raise InputError(f"--days must be >= 1, got {days}")
     layout_for(resolution)
     rules = threshold_preset(thresholds)
+    if not math.isfinite(stimulus_radius) or stimulus_radius < 0:
+        raise InputError(f"--stimulus-radius must be a number >= 0 mm, got {stimulus_radius}")
+    if stimulus_radius > 0:
+        rules = dataclasses.replace(rules, stimulus_radius_mm=stimulus_radius)
     for path, suffixes, name in ((out, None, "--out"), (plot, (".png", ".pdf", ".svg"), "--plot")):
         if path is not None and not path.parent.exists():
             raise InputError(f"{name}: folder {str(path.parent)!r} does not exist")

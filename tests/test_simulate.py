@@ -69,6 +69,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "0"],
         ["--bodyweight", "abc", "--kax", "30", "--gap", "1"],
         ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "-1"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "nan"],
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(args):

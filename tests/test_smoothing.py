@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -53,3 +56,13 @@ def test_radius_below_the_element_spacing_reproduces_the_element_wise_rules():
     smoothed = simulate(scenario, _with_radius(short, 1.0))
     assert tiny.kc_percent == plain.kc_percent
     assert not np.allclose(smoothed.kc_percent[1:], plain.kc_percent[1:], atol=0.01)
+
+
+def test_cli_passes_the_radius_to_the_model():
+    done = subprocess.run(
+        [sys.executable, "-c", "from ratheal.cli.app import main; main()", "simulate",
+         "--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "1",
+         "--resolution", "coarse", "--stimulus-radius", "0.8",
+         "--format", "json", "--quiet"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["settings"]["rules"]["stimulus_radius_mm"] == 0.8
