@@ -64,7 +64,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args(argv)
 
-    scenarios = training_grid()[:: max(1, 112 // args.runs)][: args.runs]
+    grid = training_grid()
+    scenarios = grid[:: max(1, len(grid) // args.runs)][: args.runs]
     design = Design.from_scenarios("bench", scenarios)
     settings = ModelSettings(mesh=MeshSettings(resolution=args.resolution))
     if args.days is not None:

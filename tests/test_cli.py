@@ -156,7 +156,8 @@ def test_simulate_command(fake_fe, tmp_path):
 
 
 def test_grid_commands(tmp_path):
-    design = write_design_csv(training_grid()[::42], tmp_path / "four.csv")
+    grid = training_grid()
+    design = write_design_csv(grid[:: len(grid) // 4], tmp_path / "four.csv")
     common = ["--design", str(design), "--store", str(tmp_path / "s"), "--simulator", GRID_SIM,
               "--days", "30"]
     designs = _json(runner.invoke(APP, ["grid", "designs", "--out", str(tmp_path / "d"),

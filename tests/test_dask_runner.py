@@ -25,7 +25,8 @@ distributed = pytest.importorskip("distributed")
 
 SETTINGS = ModelSettings(days=50)
 # Eight grid scenarios, two per gap; those with a 2 mm gap fail, to compare failure records too.
-DESIGN = Design.from_scenarios("dask", training_grid()[::14])
+_GRID = training_grid()
+DESIGN = Design.from_scenarios("dask", _GRID[:: len(_GRID) // 8])
 SIMULATOR = SigmoidTestSimulator(fail_gap_mm=2.0)
 EXPECTED = (6, 2)  # (done, failed)
 #: Columns that must agree between backends (wall time naturally differs).
