@@ -21,17 +21,19 @@ def main() -> None:
     kax, resolution = float(sys.argv[1]), sys.argv[2]
     original = hl.update_concentrations
     changed: list[int] = []
+    n_healing = 0
 
     def counting(c_bone, c_cart, ev, ed, rules):
+        nonlocal n_healing
+        n_healing = c_bone.size
         new_bone, new_cart = original(c_bone, c_cart, ev, ed, rules)
         changed.append(int(np.count_nonzero((new_bone != c_bone) | (new_cart != c_cart))))
         return new_bone, new_cart
 
     hl.update_concentrations = counting
     try:
-        settings = ModelSettings(mesh=MeshSettings(resolution), days=84)
-        n_healing = int(hl.HealingModel(Scenario(400.0, kax, 1.0), settings).healing.sum())
-        hl.simulate(Scenario(400.0, kax, 1.0), settings)
+        hl.simulate(Scenario(400.0, kax, 1.0),
+                    ModelSettings(mesh=MeshSettings(resolution), days=84))
     finally:
         hl.update_concentrations = original
     print(f"Kax {kax:g} N/mm, {resolution} mesh ({n_healing} healing elements): elements "
