@@ -10,15 +10,17 @@ for a bad value, the **column**, e.g.
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from ratheal.fe_core.errors import InputError
 
-__all__ = ["CsvRow", "read_csv_rows", "parse_number"]
+__all__ = ["CsvRow", "CsvTable", "read_csv_rows", "parse_number"]
 
 
 @dataclass(frozen=True)
@@ -91,13 +93,21 @@ def parse_number(
     return value
 
 
+class CsvTable(NamedTuple):
+    """What :func:`read_csv_rows` read: header, data rows, and the file's SHA-256 (hex)."""
+
+    header: list[str]
+    rows: list[CsvRow]
+    sha256: str
+
+
 def read_csv_rows(
     path: str | os.PathLike[str],
     required: Sequence[str],
     *,
     what: str = "CSV file",
     alternatives: Sequence[Sequence[str]] = (),
-) -> tuple[list[str], list[CsvRow]]:
+) -> CsvTable:
     """Header and data rows of a CSV file, with structural checks.
 
     Parameters
@@ -113,8 +123,8 @@ def read_csv_rows(
 
     Returns
     -------
-    header : list of str
-    rows : list of CsvRow
+    CsvTable
+        The header, the data rows and the SHA-256 of the bytes that were parsed.
 
     Raises
     ------
@@ -151,7 +161,7 @@ def read_csv_rows(
         raise InputError(f"{file}: empty {what} (no header line)")
     if not rows:
         raise InputError(f"{file}: no data rows after the header (line {header_line})")
-    return header, rows
+    return CsvTable(header, rows, hashlib.sha256(raw).hexdigest())
 
 
 def _check_header(

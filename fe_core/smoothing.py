@@ -14,6 +14,8 @@ from numpy.typing import NDArray
 from scipy import sparse
 from scipy.spatial import cKDTree
 
+from ratheal.fe_core.errors import InputError
+
 __all__ = ["neighbourhood_average_matrix"]
 
 
@@ -35,9 +37,14 @@ def neighbourhood_average_matrix(
     -------
     scipy.sparse.csr_matrix of shape (n, n), or None
         ``W`` with ``(W @ s)[i]`` = Σ_j V_j s_j / Σ_j V_j over |x_j − x_i| ≤ R (j = i included).
+
+    Raises
+    ------
+    InputError
+        For a negative or non-finite radius.
     """
     if not np.isfinite(radius_mm) or radius_mm < 0:
-        raise ValueError(f"stimulus radius must be a finite number >= 0 mm, got {radius_mm!r}")
+        raise InputError(f"stimulus radius must be a finite number >= 0 mm, got {radius_mm!r}")
     if radius_mm == 0:
         return None
     n = centroids_mm.shape[0]

@@ -132,9 +132,9 @@ def read_studies(path: str | os.PathLike[str]) -> list[StudyResult]:
         or non-numeric value, a value out of range (BW, Kax, gap > 0; day, Kc ≥ 0), quartiles out
         of order, or a row with both or neither of the two result forms.
     """
-    _, rows = read_csv_rows(Path(path), STUDY_COLUMNS, what="studies file",
-                            alternatives=(MEAN_COLUMNS, MEDIAN_COLUMNS))
-    return [_parse_row(row) for row in rows]
+    table = read_csv_rows(Path(path), STUDY_COLUMNS, what="studies file",
+                          alternatives=(MEAN_COLUMNS, MEDIAN_COLUMNS))
+    return [_parse_row(row) for row in table.rows]
 
 
 def verdict(

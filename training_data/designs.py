@@ -235,10 +235,10 @@ def read_design_csv(path: str | os.PathLike[str], name: str | None = None) -> De
         (1-based, the header not counted), the file line and the column.
     """
     file = Path(path)
-    _, rows = read_csv_rows(file, DESIGN_COLUMNS, what="design file")
+    table = read_csv_rows(file, DESIGN_COLUMNS, what="design file")
     scenarios: list[Scenario] = []
     seen: dict[tuple[float, float, float], int] = {}
-    for row in rows:
+    for row in table.rows:
         scenario = Scenario(**{c: row.number(c, positive=True) for c in DESIGN_COLUMNS})
         key = _point(scenario)
         if key in seen:
@@ -249,7 +249,7 @@ def read_design_csv(path: str | os.PathLike[str], name: str | None = None) -> De
         name=name or file.stem,
         scenarios=tuple(scenarios),
         path=str(file),
-        sha256=hashlib.sha256(file.read_bytes()).hexdigest(),
+        sha256=table.sha256,
     )
 
 

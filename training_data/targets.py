@@ -8,7 +8,6 @@ SD. Rows of one scenario share the scenario's FE run, so a scenario may have man
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -128,9 +127,9 @@ def read_targets(path: str | os.PathLike[str]) -> TargetSet:
         the data row (1-based), the file line and the column.
     """
     file = Path(path)
-    _, rows = read_csv_rows(file, TARGET_COLUMNS, what="targets file")
+    table = read_csv_rows(file, TARGET_COLUMNS, what="targets file")
     targets = []
-    for row in rows:
+    for row in table.rows:
         scenario = Scenario(row.number("bodyweight_g", positive=True),
                             row.number("kax_n_per_mm", positive=True),
                             row.number("gap_mm", positive=True))
@@ -138,7 +137,7 @@ def read_targets(path: str | os.PathLike[str]) -> TargetSet:
                               row.number("kc_mean", non_negative=True),
                               row.optional_number("kc_sd", positive=True), row.data_row))
     _check_unique(targets, str(file))
-    return TargetSet(tuple(targets), str(file), hashlib.sha256(file.read_bytes()).hexdigest())
+    return TargetSet(tuple(targets), str(file), table.sha256)
 
 
 def target_weights(targets: TargetSet) -> np.ndarray:
