@@ -381,8 +381,11 @@ def train_command(
         bool, typer.Option("--no-validation", help="Do not validate, even if a table exists.")
     ] = False,
     kernel: Annotated[
-        str, typer.Option("--kernel", help="matern52, matern32, matern12 or rbf.")
-    ] = "matern52",
+        str, typer.Option("--kernel",
+                          help="matern52, matern32, matern12, rbf, or 'auto': fit one model "
+                               "with each and keep the lowest leave-one-out median max curve "
+                               "error (never decided on the validation design).")
+    ] = "auto",
     restarts: Annotated[
         int, typer.Option("--restarts", help="Optimiser restarts per GP.")
     ] = 5,
@@ -410,8 +413,10 @@ def train_command(
 
     if output_format not in FORMATS:
         raise _input_error(f"--format must be one of {', '.join(FORMATS)}, got {output_format!r}")
-    if kernel not in KERNELS:
-        raise _input_error(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel != "auto" and kernel not in KERNELS:
+        raise _input_error(f"--kernel must be auto or one of {', '.join(KERNELS)}, "
+                           f"got {kernel!r}")
+    kernels = list(KERNELS) if kernel == "auto" else [kernel]
     if restarts < 0:
         raise _input_error("--restarts must be ≥ 0")
     from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS
@@ -425,7 +430,7 @@ def train_command(
         validation = None
     elif validation is None and DEFAULT_VALIDATION_TABLE.is_file():
         validation = DEFAULT_VALIDATION_TABLE
-    model, (npz_path, json_path) = train(data, out, validation=validation, kernel=kernel,
+    model, (npz_path, json_path) = train(data, out, validation=validation, kernels=kernels,
                                          n_restarts_optimizer=restarts, random_state=seed,
                                          curve_components=curve_components)
     meta = model.metadata
@@ -448,6 +453,12 @@ def train_command(
             line += (f"; over the {m['n_identified']} runs with t0 ≤ the last day: Q² "
                      f"{m['q2_identified']:.4f}, RMSE {m['rmse_identified']:.3g}")
         lines.append(line)
+    selection = meta.get("kernel_selection")
+    if selection:
+        figures = ", ".join(f"{k} {v['median_max_abs_error_percent']:.2f} %"
+                            for k, v in selection["candidates"].items())
+        lines.append(f"  kernel {selection['chosen']}, chosen by LOO median max |ΔKc| "
+                     f"({figures})")
     band = meta["band"]
     curve = band.get("curve_model") or {}
     if "selection" in curve:
@@ -493,6 +504,8 @@ def _emit_train(output_format: str, meta: dict[str, Any], npz_path: Path, json_p
         "loo": {name: {k: m[k] for k in ("q2", "rmse", "unit")}
                 for name, m in meta["metrics"]["loo"].items()},
         "loo_curves": meta["metrics"]["loo_curves"],
+        "kernel": meta["settings"].get("kernel"),
+        "kernel_selection": meta.get("kernel_selection"),
         "band": {k: meta["band"][k] for k in ("inflation", "floor_sd_percent", "loo_coverage")},
         "validation": None if val is None else val["summary"],
         "meets_targets": None if val is None else val["meets_targets"],

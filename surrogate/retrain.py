@@ -384,10 +384,14 @@ def _estimator_params(current: Any, restarts: int | None) -> dict[str, Any]:
 
 
 def _curve_params(current: Any) -> dict[str, Any]:
-    """The current model's curve-model settings (the defaults for a model without them)."""
+    """The current model's curve-model and kernel-selection settings (the defaults for a
+    model without them)."""
     settings = (current.metadata.get("settings") or {}) if current is not None else {}
-    return {key: settings[key] for key in ("curve_components", "curve_selection")
-            if key in settings}
+    params = {key: settings[key] for key in ("curve_components", "curve_selection")
+              if key in settings}
+    if settings.get("kernel_candidates"):  # a model whose kernel was chosen: choose again
+        params["kernels"] = list(settings["kernel_candidates"])
+    return params
 
 
 def _seconds_per_run(records: list[dict[str, Any]]) -> float | None:

@@ -11,6 +11,7 @@ import json
 import os
 import platform
 import subprocess
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -173,6 +174,7 @@ def train_surrogate(
     target_coverage: float = TARGET_COVERAGE,
     curve_components: int = CURVE_COMPONENTS,
     curve_selection: str = "loo",
+    kernels: Sequence[str] | None = None,
     return_estimator: bool = False,
 ) -> SurrogateModel | tuple[SurrogateModel, Any]:
     """Fit the surrogate on a training table and calibrate and measure it.
@@ -195,6 +197,13 @@ def train_surrogate(
     curve_selection : {"loo", "always"}
         ``"loo"``: keep the curve model only when it wins on leave-one-out (above);
         ``"always"``: keep it whenever it is fitted.
+    kernels : sequence of str, optional
+        Kernel candidates (names of :data:`~ratheal.surrogate.estimator.KERNELS`). With two or
+        more, a whole model is fitted with each and the one with the lowest leave-one-out
+        median max curve error (of the model that answers queries) is kept — decided on
+        held-out LOO curves of the training set, never on the validation design; the
+        candidates' LOO figures are recorded under ``kernel_selection``. Default: the
+        estimator's own kernel only.
     return_estimator : bool
         Also return the fitted :class:`~ratheal.surrogate.estimator.GPSurrogate`.
 
@@ -205,7 +214,7 @@ def train_surrogate(
     """
     from sklearn.base import clone
 
-    from ratheal.surrogate.estimator import GPSurrogate
+    from ratheal.surrogate.estimator import KERNELS, GPSurrogate
 
     if curve_selection not in ("loo", "always"):
         raise ValueError(f"curve_selection must be 'loo' or 'always', got {curve_selection!r}")
@@ -213,6 +222,60 @@ def train_surrogate(
     if len(data) < 5:
         raise RathealError(f"training table {data.source} has only {len(data)} usable runs")
     est = clone(estimator) if estimator is not None else GPSurrogate()
+    options = {"target_coverage": target_coverage, "curve_components": curve_components,
+               "curve_selection": curve_selection}
+    candidates = list(dict.fromkeys(kernels)) if kernels else []
+    unknown = [k for k in candidates if k not in KERNELS]
+    if unknown:
+        raise ValueError(f"unknown kernel(s) {unknown}; choose from {sorted(KERNELS)}")
+    if len(candidates) < 2:
+        if candidates:
+            est.set_params(kernel=candidates[0])
+        model, est = _train_one(data, est, **options)
+    else:
+        model, est = _select_kernel(data, est, candidates, options)
+    if validation is not None:
+        model.metadata["metrics"]["validation"] = validate(model, validation)
+    return (model, est) if return_estimator else model
+
+
+#: The figure by which kernels (and the curve model against the sigmoid) are chosen.
+_SELECTION_KEY = "median_max_abs_error_percent"
+
+
+def _select_kernel(
+    data: CurveTable, est: Any, candidates: list[str], options: dict[str, Any]
+) -> tuple[SurrogateModel, Any]:
+    """Fit one model per kernel; keep the lowest LOO median max |ΔKc| (first on a tie)."""
+    from sklearn.base import clone
+
+    fitted, figures = [], {}
+    for kernel in candidates:
+        model, fitted_est = _train_one(data, clone(est).set_params(kernel=kernel), **options,
+                                       kernel_candidates=candidates)
+        loo = model.metadata["metrics"]["loo_curves"]
+        figures[kernel] = {key: loo[key] for key in (_SELECTION_KEY,
+                                                      "p90_max_abs_error_percent",
+                                                      "median_abs_t_heal_error_days")}
+        figures[kernel]["answers_with"] = "curve" if model.curve is not None else "sigmoid"
+        fitted.append((figures[kernel][_SELECTION_KEY], kernel, model, fitted_est))
+    best = min(fitted, key=lambda item: item[0])  # min keeps the first of equal figures
+    _, chosen, model, fitted_est = best
+    model.metadata["kernel_selection"] = {
+        "rule": f"the kernel whose model has the lowest leave-one-out {_SELECTION_KEY} on the "
+                "training set (never the validation design); the first on a tie",
+        "candidates": figures,
+        "chosen": chosen,
+    }
+    return model, fitted_est
+
+
+def _train_one(
+    data: CurveTable, est: Any, *, target_coverage: float, curve_components: int,
+    curve_selection: str, kernel_candidates: list[str] | None = None,
+) -> tuple[SurrogateModel, Any]:
+    """Fit, calibrate and measure one surrogate with the (unfitted) estimator ``est``; the
+    kernel candidates it was chosen from, if any, are part of its settings (and hash)."""
     est.fit(data.inputs, data.params)
     transforms = est.output_transforms_
 
@@ -236,7 +299,7 @@ def train_surrogate(
         loo_params, _ = fit_sigmoid_batch(days, loo_band[0])
         curve_records = _loo_curve_model_records(data, days, loo_band, loo_params)
         # Model selection on held-out (LOO) curves, never on the validation design.
-        key = "median_max_abs_error_percent"
+        key = _SELECTION_KEY
         sigmoid_loo, curve_loo_summary = summarize(loo_records), summarize(curve_records)
         chosen = curve_selection == "always" or curve_loo_summary[key] < sigmoid_loo[key]
         curve_meta["selection"] = {
@@ -260,6 +323,8 @@ def train_surrogate(
     settings["target_coverage"] = target_coverage
     settings["curve_components"] = curve_components
     settings["curve_selection"] = curve_selection
+    if kernel_candidates:
+        settings["kernel_candidates"] = list(kernel_candidates)
     settings_text = json.dumps(settings, sort_keys=True, separators=(",", ":"))
     gps = est.to_numpy()
     prov = provenance()
@@ -309,9 +374,7 @@ def train_surrogate(
         metadata=metadata,
         curve=curve,
     )
-    if validation is not None:
-        model.metadata["metrics"]["validation"] = validate(model, validation)
-    return (model, est) if return_estimator else model
+    return model, est
 
 
 def train(
@@ -320,17 +383,18 @@ def train(
     *,
     validation: Any = None,
     curve_components: int = CURVE_COMPONENTS,
+    kernels: Sequence[str] | None = None,
     **settings: Any,
 ) -> tuple[SurrogateModel, tuple[Path, Path]]:
     """Train on ``data``, write ``out`` (.npz + .json; default: the shipped model's place).
 
     ``settings`` are :class:`~ratheal.surrogate.estimator.GPSurrogate` parameters (the curve
-    model uses the same kernel settings).
+    model uses the same kernel settings); ``kernels`` as in :func:`train_surrogate`.
     """
     from ratheal.surrogate.estimator import GPSurrogate
 
     model = train_surrogate(data, validation=validation, estimator=GPSurrogate(**settings),
-                            curve_components=curve_components)
+                            curve_components=curve_components, kernels=kernels)
     paths = save_model(model, out)
     model.path = str(paths[1].with_suffix(""))
     return model, paths

@@ -196,6 +196,15 @@ def test_predict_train_validate_commands(home, tables, tmp_path):
              str(tables / "validation.parquet"), "--restarts", "0", "--out", str(tmp_path / "m")]
     fitted = _json(runner.invoke(APP, [*train, "--format", "json"]), "train")
     assert fitted["validation"]["n_scenarios"] == 10 and fitted["training_data"]["n_used"] == 8
+    # --kernel auto (the default): every kernel fitted, the LOO-best kept and reported.
+    selection = fitted["kernel_selection"]
+    assert set(selection["candidates"]) == {"matern12", "matern32", "matern52", "rbf"}
+    assert fitted["kernel"] == selection["chosen"] == min(
+        selection["candidates"], key=lambda k: selection["candidates"][k][
+            "median_max_abs_error_percent"])
+    bad_kernel = runner.invoke(APP, [*train, "--kernel", "gauss"])
+    assert bad_kernel.exit_code != 0 and "--kernel must be auto or one of" in str(
+        bad_kernel.exception)  # InputError: exit code 2 from the console entry point
     assert _csv(runner.invoke(APP, [*train, "--format", "csv"]))[0]["validation.n_scenarios"] \
         == "10"
 
