@@ -162,7 +162,7 @@ def test_grid_commands(tmp_path):
               "--days", "30"]
     designs = _json(runner.invoke(APP, ["grid", "designs", "--out", str(tmp_path / "d"),
                                         "--format", "json"]), "grid designs")
-    assert designs["train"]["scenarios"] == 168 and designs["validation"]["scenarios"] == 24
+    assert designs["train"]["scenarios"] == 288 and designs["validation"]["scenarios"] == 24
     assert len(_csv(runner.invoke(APP, ["grid", "designs", "--out", str(tmp_path / "d"),
                                         "--format", "csv"]))) == 2
     run = _json(runner.invoke(APP, ["grid", "run", *common, "-q", "--jobs", "1", "--format",

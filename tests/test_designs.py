@@ -13,6 +13,8 @@ from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
 from ratheal.training_data.designs import (
     DESIGN_COLUMNS,
     DESIGNS_DIR,
+    TRAIN_KAX_LEVELS,
+    TRAIN_KAX_REFINED_INTERVALS,
     read_design_csv,
     resolve_design,
     training_grid,
@@ -39,9 +41,14 @@ def test_training_grid_covers_validity_range() -> None:
 
 def test_training_grid_is_denser_at_low_kax() -> None:
     kax = np.unique([s.kax_n_per_mm for s in training_grid()])
+    assert len(kax) == TRAIN_KAX_LEVELS + TRAIN_KAX_REFINED_INTERVALS == 12
     steps = np.diff(kax)
     assert np.all(np.diff(steps) > 0)
-    np.testing.assert_allclose(kax[1:] / kax[:-1], kax[1] / kax[0], rtol=2e-3)  # log-spaced
+    # Log-spaced with ratio r = (119/10)^(1/6) between the top levels, sqrt(r) in the refined
+    # part (10–78.76 N/mm), to the 0.01 N/mm rounding.
+    ratio = (119.0 / 10.0) ** (1 / 6)
+    np.testing.assert_allclose(kax[1:-1] / kax[:-2], np.sqrt(ratio), rtol=2e-3)
+    np.testing.assert_allclose(kax[-1] / kax[-2], ratio, rtol=2e-3)
 
 
 def test_validation_design_is_a_latin_hypercube_off_the_grid() -> None:

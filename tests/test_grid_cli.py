@@ -52,7 +52,7 @@ def _design(tmp_path: Path, count: int) -> Path:
 def test_designs_command(grid_app, tmp_path: Path) -> None:
     result = CliRunner().invoke(grid_app, ["grid", "designs", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
-    assert "train: 168 scenarios" in result.output
+    assert "train: 288 scenarios" in result.output
     assert len(read_design_csv(tmp_path / "validation.csv")) == 24
 
 

@@ -5,7 +5,8 @@ CSV file with the header ``bodyweight_g,kax_n_per_mm,gap_mm`` and one scenario p
 columns are allowed and ignored). The shipped designs live in ``training_data/designs/``:
 
 - ``train.csv``: a full-factorial grid over the paper's validity range, Kax log-spaced because
-  the response bends at low Kax (IFM = 6 BW / Kax grows like 1/Kax);
+  the response bends at low Kax (IFM = 6 BW / Kax grows like 1/Kax), and twice as dense in
+  log Kax from 10 to 78.76 N/mm;
 - ``validation.csv``: a Latin hypercube (fixed seed, Kax sampled in log space) inside the same
   range, with no scenario on the training grid, which training never sees.
 """
@@ -30,10 +31,12 @@ __all__ = [
     "TRAIN_BODYWEIGHTS_G",
     "TRAIN_GAPS_MM",
     "TRAIN_KAX_LEVELS",
+    "TRAIN_KAX_REFINED_INTERVALS",
     "VALIDATION_SEED",
     "VALIDATION_SIZE",
     "Design",
     "training_grid",
+    "train_kax_levels",
     "validation_design",
     "read_design_csv",
     "write_design_csv",
@@ -55,6 +58,12 @@ NAMED_DESIGNS = ("train", "validation")
 TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 400.0, 450.0, 500.0, 550.0)
 #: Kax: 7 log-spaced levels from 10 to 119 N/mm (ratio ≈ 1.51), rounded to 0.01 N/mm.
 TRAIN_KAX_LEVELS = 7
+#: Kax refinement (session 5): the geometric midpoints of the lowest 5 of those 6 intervals,
+#: 10–78.76 N/mm (12.29, 18.57, 28.06, 42.4, 64.07 N/mm), so the grid has 12 Kax levels with
+#: ratio ≈ 1.23 up to 78.76 N/mm. There the FE response bends and switches between union and
+#: stalled callus, and every validation run with a surrogate error above 9 % of intact lies
+#: there (Kax 11.8–54.7 N/mm, docs/SURROGATE.md §10).
+TRAIN_KAX_REFINED_INTERVALS = 5
 #: Gap: 0.5–2 mm in 0.5 mm steps (1 and 2 mm are the gaps of the paper's Fig. 6).
 TRAIN_GAPS_MM = (0.5, 1.0, 1.5, 2.0)
 #: Validation design: size and seed of the Latin hypercube.
@@ -103,8 +112,19 @@ def _kax_levels(count: int) -> list[float]:
     return [round(low * ratio**i, _DECIMALS["kax_n_per_mm"]) for i in range(count)]
 
 
+def train_kax_levels() -> list[float]:
+    """Kax levels of the training grid (N/mm), ascending: :data:`TRAIN_KAX_LEVELS` log-spaced
+    levels plus the geometric midpoints of the lowest :data:`TRAIN_KAX_REFINED_INTERVALS`
+    intervals, each rounded to 0.01 N/mm."""
+    levels = _kax_levels(TRAIN_KAX_LEVELS)
+    n = TRAIN_KAX_REFINED_INTERVALS
+    midpoints = [round(math.sqrt(lo * hi), _DECIMALS["kax_n_per_mm"])
+                 for lo, hi in zip(levels[:n], levels[1 : n + 1], strict=True)]
+    return sorted(levels + midpoints)
+
+
 def training_grid() -> list[Scenario]:
-    """The training grid: BW × Kax (log-spaced) × gap, 6 × 7 × 4 = 168 scenarios.
+    """The training grid: BW × Kax × gap, 6 × 12 × 4 = 288 scenarios.
 
     Returns
     -------
@@ -115,7 +135,7 @@ def training_grid() -> list[Scenario]:
         Scenario(bw, kax, gap)
         for gap in TRAIN_GAPS_MM
         for bw in TRAIN_BODYWEIGHTS_G
-        for kax in _kax_levels(TRAIN_KAX_LEVELS)
+        for kax in train_kax_levels()
     ]
 
 
