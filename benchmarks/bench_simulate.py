@@ -27,14 +27,20 @@ from ratheal.fe_core.settings import MeshSettings, ModelSettings
 from ratheal.fe_core.solver import make_solver
 
 
-def cold_solve_seconds(model: HealingModel, offset_mm: float) -> float:
-    """Time of one cold solve of the day-0 physiological system."""
+def day0_physiological_system(model: HealingModel, offset_mm: float):
+    """Matrix (with the fixator block) and right-hand side of the day-0 physiological system."""
     n_heal = int(model.healing.sum())
     youngs, poisson = model.properties(np.zeros(n_heal), np.zeros(n_heal))
     matrix = model.operator.matrix(youngs, poisson)
     block = fixator_block(model.settings.fixator, offset_mm, model.space, model.attach_x_mm)
     add_block(matrix, block.dofs, block.stiffness)
     rhs = physiological_load(model.space, model.scenario.bodyweight_g, model.settings.load)
+    return matrix, rhs
+
+
+def cold_solve_seconds(model: HealingModel, offset_mm: float) -> float:
+    """Time of one cold solve of the day-0 physiological system."""
+    matrix, rhs = day0_physiological_system(model, offset_mm)
     make_solver(model.settings.numerics.linear_solver)  # library lookup outside the timing
     start = time.perf_counter()
     solver = make_solver(model.settings.numerics.linear_solver)

@@ -21,11 +21,9 @@ import statistics
 import time
 import warnings
 
-import numpy as np
+from bench_simulate import day0_physiological_system  # the sibling script (benchmarks/)
 
-from ratheal.fe_core.fixator import add_block, fixator_block
 from ratheal.fe_core.healing_loop import HealingModel
-from ratheal.fe_core.loads import physiological_load
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
 from ratheal.fe_core.solver import make_solver
@@ -40,13 +38,7 @@ def main() -> None:
     warnings.filterwarnings("ignore")
     settings = ModelSettings(mesh=MeshSettings(args.resolution), days=args.days)
     model = HealingModel(Scenario(400.0, 30.0, 1.0), settings)
-    n_heal = int(model.healing.sum())
-    youngs, poisson = model.properties(np.zeros(n_heal), np.zeros(n_heal))
-    matrix = model.operator.matrix(youngs, poisson)
-    offset = model.match_fixator().offset_mm
-    block = fixator_block(settings.fixator, offset, model.space, model.attach_x_mm)
-    add_block(matrix, block.dofs, block.stiffness)
-    rhs = physiological_load(model.space, 400.0, settings.load)
+    matrix, rhs = day0_physiological_system(model, model.match_fixator().offset_mm)
     name = settings.numerics.linear_solver
     reused = make_solver(name)
     pardiso = hasattr(reused, "_solver")
