@@ -29,11 +29,12 @@ the simulated horizon are not covered by this model (the caller extrapolates wit
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from ratheal.surrogate.gp_numpy import NumpyGP
+from ratheal.surrogate.gp_numpy import NumpyGP, StackedGPs
 
 __all__ = ["CurveBasis", "DEFAULT_CURVE_COMPONENTS"]
 
@@ -41,6 +42,12 @@ __all__ = ["CurveBasis", "DEFAULT_CURVE_COMPONENTS"]
 #: variance of the FE training curves; by leave-one-out 3 / 5 / 8 components give a median max
 #: curve error of 6.93 / 6.32 / 6.20 % of intact (docs/SURROGATE.md §10).
 DEFAULT_CURVE_COMPONENTS = 5
+
+
+#: Up to this many scenarios the score GPs are evaluated together (:class:`StackedGPs`: fewer
+#: numpy calls, what a single query needs); for more, one GP at a time (large per-GP matrix
+#: products, measured faster for 10,000 scenarios). Both give the same result to round-off.
+STACKED_MAX_SCENARIOS = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,8 +89,18 @@ class CurveBasis:
         """Number of principal components k."""
         return int(self.components.shape[0])
 
+    @functools.cached_property
+    def _stacked(self) -> StackedGPs | None:
+        """The score GPs evaluated together, when they share training inputs and ν."""
+        try:
+            return StackedGPs(self.gps)
+        except ValueError:
+            return None
+
     def scores(self, x_scaled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """GP posterior mean and SD of the scores at scaled features, each shape (m, k)."""
+        if self._stacked is not None and x_scaled.shape[0] <= STACKED_MAX_SCENARIOS:
+            return self._stacked.predict(x_scaled)
         mean = np.empty((x_scaled.shape[0], self.n_components))
         sd = np.empty_like(mean)
         for j, gp in enumerate(self.gps):

@@ -21,10 +21,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NumpyGP", "ARRAY_FIELDS"]
+__all__ = ["NumpyGP", "ARRAY_FIELDS", "StackedGPs"]
 
 #: Names of the arrays a :class:`NumpyGP` is stored as (each prefixed per output).
 ARRAY_FIELDS = ("x_train", "alpha", "l_inv", "length_scale", "scalars")
+
+
+def _stationary_kernel(sq: np.ndarray, nu: float) -> np.ndarray:
+    """Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel of squared scaled distances ``sq``."""
+    if nu == math.inf:
+        return np.exp(-0.5 * sq)
+    r = np.sqrt(sq)
+    if nu == 0.5:
+        return np.exp(-r)
+    if nu == 1.5:
+        r *= math.sqrt(3.0)
+        return (1.0 + r) * np.exp(-r)
+    r *= math.sqrt(5.0)
+    return (1.0 + r + r * r / 3.0) * np.exp(-r)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,19 +104,7 @@ class NumpyGP:
         for j in range(xs.shape[1]):  # d = 3: exact differences, no |x|²+|y|²−2xy cancellation
             diff = xs[:, j, None] - xt[None, :, j]
             sq += diff * diff
-        if self.nu == math.inf:
-            k = np.exp(-0.5 * sq)
-        else:
-            r = np.sqrt(sq)
-            if self.nu == 0.5:
-                k = np.exp(-r)
-            elif self.nu == 1.5:
-                r *= math.sqrt(3.0)
-                k = (1.0 + r) * np.exp(-r)
-            else:
-                r *= math.sqrt(5.0)
-                k = (1.0 + r + r * r / 3.0) * np.exp(-r)
-        return self.constant * k
+        return self.constant * _stationary_kernel(sq, self.nu)
 
     def predict(
         self, x: np.ndarray, return_std: bool = False
@@ -161,3 +163,48 @@ class NumpyGP:
             "y_std": self.y_std,
             "n_train": self.n_train,
         }
+
+
+class StackedGPs:
+    """Several :class:`NumpyGP` with the same training inputs and ν, evaluated in one pass.
+
+    The GPs of the curve model's principal-component scores are fitted on the same training
+    inputs with the same kernel family; evaluating them together replaces a Python loop of
+    small numpy calls by a few batched ones (the single query is what it speeds up). The
+    result equals :meth:`NumpyGP.predict` of each GP to round-off.
+
+    Raises ``ValueError`` if the GPs do not share their training inputs and ν.
+    """
+
+    def __init__(self, gps: tuple[NumpyGP, ...]) -> None:
+        if not gps:
+            raise ValueError("no GPs to stack")
+        first = gps[0]
+        if any(g.nu != first.nu or not np.array_equal(g.x_train, first.x_train) for g in gps):
+            raise ValueError("stacked GPs must share their training inputs and nu")
+        self.nu = first.nu
+        self.length_scale = np.stack([g.length_scale for g in gps])  # (G, d)
+        self.x_train_scaled = first.x_train[None] / self.length_scale[:, None, :]  # (G, n, d)
+        self.alpha = np.stack([g.alpha for g in gps])  # (G, n)
+        self.l_inv_t = np.ascontiguousarray(np.stack([g.l_inv.T for g in gps]))  # (G, n, n)
+        self.constant = np.array([g.constant for g in gps])
+        self.prior_var = np.array([g.constant + g.noise for g in gps])
+        self.y_mean = np.array([g.y_mean for g in gps])
+        self.y_std = np.array([g.y_std for g in gps])
+
+    def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior means and stds at scaled inputs ``x`` (m, d), each of shape (m, G)."""
+        x = np.asarray(x, dtype=float)
+        xs = x[None] / self.length_scale[:, None, :]  # (G, m, d)
+        xt = self.x_train_scaled
+        sq = np.zeros((xt.shape[0], xs.shape[1], xt.shape[1]))
+        for j in range(xs.shape[2]):  # exact differences, as NumpyGP.cross_kernel
+            diff = xs[:, :, None, j] - xt[:, None, :, j]
+            sq += diff * diff
+        k = _stationary_kernel(sq, self.nu)
+        k *= self.constant[:, None, None]
+        mean = self.y_std * np.einsum("gmn,gn->mg", k, self.alpha) + self.y_mean
+        v = k @ self.l_inv_t  # (G, m, n)
+        var = self.prior_var[:, None] - np.einsum("gmn,gmn->gm", v, v)
+        np.maximum(var, 0.0, out=var)
+        return mean, (self.y_std[:, None] * np.sqrt(var)).T

@@ -13,7 +13,7 @@ from sklearn.model_selection import cross_val_score
 from surrogate_synth import grid_inputs, lhs_inputs, make_table, trained_synthetic, truth
 
 from ratheal.surrogate.estimator import GPSurrogate, export_gpr
-from ratheal.surrogate.gp_numpy import NumpyGP
+from ratheal.surrogate.gp_numpy import NumpyGP, StackedGPs
 from ratheal.surrogate.table import curve_table
 from ratheal.surrogate.transforms import feature_bounds, feature_matrix, scale_features
 
@@ -171,3 +171,29 @@ def test_rejects_bad_settings():
         GPSurrogate(input_features=("log_kax", "log_ifm", "log_bw")).fit(X, Y)
     with pytest.raises(ValueError, match="transform"):
         GPSurrogate(output_transforms=("identity", "sqrt", "log")).fit(X, Y)
+
+
+@pytest.mark.parametrize("kernel", ["matern52", "matern32", "matern12", "rbf"])
+def test_stacked_gps_equal_each_gp_and_scikit_learn(kernel):
+    X, Y = _small_xy()
+    est = GPSurrogate(kernel=kernel, n_restarts_optimizer=0).fit(X, Y)
+    features = est._features(QUERY)
+    mean, std = StackedGPs(tuple(est.to_numpy())).predict(features)
+    assert mean.shape == std.shape == (features.shape[0], len(est.gps_))
+    for j, gp in enumerate(est.gps_):
+        ref_mean, ref_std = gp.predict(features, return_std=True)
+        np.testing.assert_allclose(mean[:, j], ref_mean, rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(std[:, j], ref_std, rtol=1e-8, atol=1e-8)
+    one_mean, one_std = StackedGPs(tuple(est.to_numpy())).predict(features[:1])
+    np.testing.assert_allclose(one_mean[0], mean[0], rtol=1e-12)
+    np.testing.assert_allclose(one_std[0], std[0], rtol=1e-8, atol=1e-10)  # var = C − ‖v‖²
+
+
+def test_stacked_gps_refuse_gps_that_do_not_share_inputs_or_nu():
+    X, Y = _small_xy()
+    a = GPSurrogate(kernel="matern52", n_restarts_optimizer=0).fit(X, Y).to_numpy()
+    b = GPSurrogate(kernel="matern12", n_restarts_optimizer=0).fit(X, Y).to_numpy()
+    c = GPSurrogate(kernel="matern52", n_restarts_optimizer=0).fit(X[:-1], Y[:-1]).to_numpy()
+    for mixed in ((a[0], b[0]), (a[0], c[0])):
+        with pytest.raises(ValueError, match="share their training inputs and nu"):
+            StackedGPs(mixed)
