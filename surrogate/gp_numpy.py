@@ -27,6 +27,17 @@ __all__ = ["NumpyGP", "ARRAY_FIELDS", "StackedGPs"]
 ARRAY_FIELDS = ("x_train", "alpha", "l_inv", "length_scale", "scalars")
 
 
+def _squared_distances(xs: np.ndarray, xt: np.ndarray) -> np.ndarray:
+    """Squared distances between the rows of ``xs`` (..., m, d) and ``xt`` (..., p, d), shape
+    (..., m, p), from exact coordinate differences (d = 3: no |x|²+|y|²−2xy cancellation)."""
+    sq = np.zeros(np.broadcast_shapes(xs.shape[:-2], xt.shape[:-2])
+                  + (xs.shape[-2], xt.shape[-2]))
+    for j in range(xs.shape[-1]):
+        diff = xs[..., :, None, j] - xt[..., None, :, j]
+        sq += diff * diff
+    return sq
+
+
 def _stationary_kernel(sq: np.ndarray, nu: float) -> np.ndarray:
     """Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel of squared scaled distances ``sq``."""
     if nu == math.inf:
@@ -98,12 +109,7 @@ class NumpyGP:
 
     def cross_kernel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """C·k(x, y) between any two sets of scaled inputs (no noise term), shape (m, p)."""
-        xs = x / self.length_scale
-        xt = y / self.length_scale
-        sq = np.zeros((xs.shape[0], xt.shape[0]))
-        for j in range(xs.shape[1]):  # d = 3: exact differences, no |x|²+|y|²−2xy cancellation
-            diff = xs[:, j, None] - xt[None, :, j]
-            sq += diff * diff
+        sq = _squared_distances(x / self.length_scale, y / self.length_scale)
         return self.constant * _stationary_kernel(sq, self.nu)
 
     def predict(
@@ -196,12 +202,7 @@ class StackedGPs:
         """Posterior means and stds at scaled inputs ``x`` (m, d), each of shape (m, G)."""
         x = np.asarray(x, dtype=float)
         xs = x[None] / self.length_scale[:, None, :]  # (G, m, d)
-        xt = self.x_train_scaled
-        sq = np.zeros((xt.shape[0], xs.shape[1], xt.shape[1]))
-        for j in range(xs.shape[2]):  # exact differences, as NumpyGP.cross_kernel
-            diff = xs[:, :, None, j] - xt[:, None, :, j]
-            sq += diff * diff
-        k = _stationary_kernel(sq, self.nu)
+        k = _stationary_kernel(_squared_distances(xs, self.x_train_scaled), self.nu)
         k *= self.constant[:, None, None]
         mean = self.y_std * np.einsum("gmn,gn->mg", k, self.alpha) + self.y_mean
         v = k @ self.l_inv_t  # (G, m, n)
