@@ -90,12 +90,17 @@ def _process_seconds(cmd: list[str], repeat: int, env: dict[str, str]) -> float:
 
 
 def _training_table(data: str | None) -> tuple[Any, str]:
-    from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE
+    from ratheal.surrogate.table import (
+        DEFAULT_TRAINING_TABLE,
+        default_training_tables,
+        source_name,
+    )
 
     if data is not None:
         return data, f"training table {data}"
     if DEFAULT_TRAINING_TABLE.is_file():
-        return DEFAULT_TRAINING_TABLE, f"shipped training table {DEFAULT_TRAINING_TABLE}"
+        tables = default_training_tables()
+        return tables, f"shipped training table(s) {source_name(tables)}"
     sys.path.insert(0, str(REPO / "tests"))
     from surrogate_synth import grid_inputs, make_table
 

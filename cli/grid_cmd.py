@@ -42,7 +42,7 @@ _RESOLUTIONS = ("coarse", "default", "fine", "finer")
 DesignOpt = Annotated[
     str,
     typer.Option(
-        "--design", help="'train', 'validation' (the shipped CSVs) or a design CSV file."
+        "--design", help="'train', 'validation', 'active' (the shipped CSVs) or a design CSV file."
     ),
 ]
 ResolutionOpt = Annotated[
@@ -302,19 +302,36 @@ def report(
 def designs(
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Folder for train.csv and validation.csv (default: shipped)."),
+        typer.Option("--out", help="Folder for the design CSVs (default: shipped)."),
+    ] = None,
+    from_plan: Annotated[
+        list[Path] | None,
+        typer.Option("--from-plan", metavar="PLAN.json",
+                     help="Write active.csv (+ active.plans.json) from these retrain plans "
+                          "(repeatable) instead of train.csv and validation.csv."),
     ] = None,
     output_format: FormatOpt = "table",
 ) -> None:
     """Write the training grid and the Latin-hypercube validation design as CSV files.
 
+    With --from-plan: write the runs that `ratheal retrain` chose by active learning
+    (ROOT/plans/*.json) as the design active.csv, with the plans' provenance beside it.
+
     Example: ratheal grid designs --out /tmp/designs
     """
-    from ratheal.training_data.designs import read_design_csv, write_designs
+    from ratheal.training_data.designs import (
+        read_design_csv,
+        write_active_design,
+        write_designs,
+    )
 
     check_format(output_format)
-    written = {name: (path, len(read_design_csv(path)))
-               for name, path in write_designs(out).items()}
+    if from_plan:
+        paths = write_active_design(from_plan, out)  # InputError: one line, exit code 2
+        written = {"active": (paths["active"], len(read_design_csv(paths["active"])))}
+    else:
+        written = {name: (path, len(read_design_csv(path)))
+                   for name, path in write_designs(out).items()}
     if output_format == "json":
         emit_json({name: {"path": str(p), "scenarios": n} for name, (p, n) in written.items()})
     elif output_format == "csv":

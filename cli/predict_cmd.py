@@ -361,9 +361,11 @@ def predict_command(
 @app.command("train")
 def train_command(
     data: Annotated[
-        Path | None,
+        list[Path] | None,
         typer.Option("--data", metavar="TABLE.parquet",
-                     help="Training table (default: the shipped training table)."),
+                     help="Training table, repeatable: the tables are trained on together "
+                          "(default: the shipped training table and, if present, the shipped "
+                          "table of active-learning runs)."),
     ] = None,
     out: Annotated[
         Path | None,
@@ -408,7 +410,7 @@ def train_command(
     Example: ratheal train --data train.parquet --validation validation.parquet --out /tmp/m
     """
     from ratheal.surrogate.estimator import KERNELS
-    from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE, DEFAULT_VALIDATION_TABLE
+    from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE, default_training_tables
     from ratheal.surrogate.training import train
 
     if output_format not in FORMATS:
@@ -425,7 +427,7 @@ def train_command(
         curve_components = DEFAULT_CURVE_COMPONENTS
     if curve_components < 0:
         raise _input_error("--curve-components must be ≥ 0")
-    data = data if data is not None else DEFAULT_TRAINING_TABLE
+    data = list(data) if data else default_training_tables()
     if no_validation:
         validation = None
     elif validation is None and DEFAULT_VALIDATION_TABLE.is_file():

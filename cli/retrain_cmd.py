@@ -95,9 +95,10 @@ def retrain_command(
         int | None, typer.Option("--days", help="Simulated days of the new runs (default 84).")
     ] = None,
     data: Annotated[
-        Path | None,
+        list[Path] | None,
         typer.Option("--data", metavar="TABLE.parquet",
-                     help="Base training table (default: the shipped one, if present)."),
+                     help="Base training table, repeatable (default: the shipped training "
+                          "table and, if present, the shipped active-learning table)."),
     ] = None,
     validation: Annotated[
         Path | None,
@@ -152,7 +153,7 @@ def retrain_command(
         jobs = cpu_count()
     options = RetrainOptions(
         budget_runs=budget_runs, budget_minutes=budget_minutes, jobs=jobs,
-        settings=_settings(resolution, days), simulator=simulator, data=data,
+        settings=_settings(resolution, days), simulator=simulator, data=data or None,
         validation=validation, seed=seed, restarts=restarts, pool_size=pool_size,
         progress=not quiet,
     )

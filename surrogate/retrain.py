@@ -26,7 +26,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -201,8 +201,9 @@ class RetrainOptions:
         FE settings of the new runs (must match those of the training table).
     simulator : str
         Simulator name (default: the FE model); test doubles for tests.
-    data : path, optional
-        Base training table (default: the shipped one if it exists).
+    data : path or sequence of paths, optional
+        Base training table(s), trained on together (default: the shipped training table and,
+        if present, the shipped table of active-learning runs).
     validation : path, optional
         Held-out validation table (default: the shipped one; required).
     seed : int, optional
@@ -220,7 +221,7 @@ class RetrainOptions:
     jobs: int = 1
     settings: ModelSettings = field(default_factory=ModelSettings)
     simulator: str | None = None
-    data: str | os.PathLike[str] | None = None
+    data: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None
     validation: str | os.PathLike[str] | None = None
     seed: int | None = None
     restarts: int | None = None
@@ -444,7 +445,9 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         DEFAULT_TRAINING_TABLE,
         DEFAULT_VALIDATION_TABLE,
         curve_table,
+        default_training_tables,
         load_table,
+        source_name,
     )
     from ratheal.training_data.simulators import DEFAULT_SIMULATOR, simulator_name
 
@@ -476,11 +479,14 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         raise RathealError(f"validation table {validation_path} has no usable FE runs")
 
     if options.data is not None:
-        base_path: Path | None = Path(options.data)
-        if not base_path.is_file():
-            raise InputError(f"no training table at {base_path}")
+        base_path: list[Path] | None = ([Path(options.data)]
+                                        if isinstance(options.data, (str, os.PathLike))
+                                        else [Path(p) for p in options.data])
+        for path in base_path:
+            if not path.is_file():
+                raise InputError(f"no training table at {path}")
     elif DEFAULT_TRAINING_TABLE.is_file():
-        base_path = DEFAULT_TRAINING_TABLE
+        base_path = default_training_tables()
     else:
         base_path = None
         warn(f"no base training table ({DEFAULT_TRAINING_TABLE} is missing): training on the "
@@ -518,7 +524,7 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
     data = _training_table(base_frame, all_records, validation, base_path)
     training = {k: v for k, v in data.summary().items() if k != "provenance"}
     training["store_runs"] = sum(1 for r in all_records.values() if r["status"] == "done")
-    training["base_table"] = None if base_path is None else str(base_path)
+    training["base_table"] = None if base_path is None else source_name(base_path)
     training["validation_table"] = str(validation_path)
 
     current_info = None
@@ -703,11 +709,11 @@ def _run_plan(store: ModelStore, options: RetrainOptions, plan: dict[str, Any],
 
 
 def _training_table(base_frame, records: dict[str, dict[str, Any]], validation,
-                    base_path: Path | None):
+                    base_path: list[Path] | None):
     """Base table + the store's runs, without duplicates and without validation runs."""
     import pandas as pd
 
-    from ratheal.surrogate.table import curve_table
+    from ratheal.surrogate.table import curve_table, source_name
     from ratheal.training_data.store import build_table
 
     frames = []
@@ -726,6 +732,6 @@ def _training_table(base_frame, records: dict[str, dict[str, Any]], validation,
     on_validation = np.array([tuple(np.round(x, 6)) in points for x in inputs], dtype=bool)
     frame = frame[~frame["run_key"].isin(held_out) & ~on_validation]
     data = curve_table(frame, require_fit=True)
-    base = "no base table" if base_path is None else f"base {base_path}"
+    base = "no base table" if base_path is None else f"base {source_name(base_path)}"
     data.source = f"{base} + {len(records)} model-store run(s)"
     return data

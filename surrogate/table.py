@@ -23,6 +23,8 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "DEFAULT_TRAINING_TABLE",
     "DEFAULT_VALIDATION_TABLE",
+    "DEFAULT_ACTIVE_TABLE",
+    "default_training_tables",
     "CurveTable",
     "load_table",
     "curve_table",
@@ -40,6 +42,17 @@ _DATA_DIR = Path(__file__).resolve().parent.parent / "training_data" / "data"
 DEFAULT_TRAINING_TABLE = _DATA_DIR / "train.parquet"
 #: The shipped validation table (``data/validation.parquet``).
 DEFAULT_VALIDATION_TABLE = _DATA_DIR / "validation.parquet"
+#: The shipped table of the runs chosen by active learning (``data/active.parquet``, design
+#: ``designs/active.csv``); trained on together with the training table when present.
+DEFAULT_ACTIVE_TABLE = _DATA_DIR / "active.parquet"
+
+
+def default_training_tables() -> list[Path]:
+    """The shipped tables the surrogate trains on by default: ``train.parquet``, and
+    ``active.parquet`` if it exists (the training grid's table is required: if it is missing it
+    is still named, so that the error says which file to produce)."""
+    return [DEFAULT_TRAINING_TABLE] + ([DEFAULT_ACTIVE_TABLE] if DEFAULT_ACTIVE_TABLE.is_file()
+                                       else [])
 
 
 @dataclass
@@ -109,8 +122,18 @@ class CurveTable:
         }
 
 
+def source_name(source: Any) -> str:
+    """How a table source is named in messages and metadata (paths joined by " + ")."""
+    if isinstance(source, (list, tuple)):
+        return " + ".join(source_name(s) for s in source)
+    return "DataFrame" if hasattr(source, "columns") else str(source)
+
+
 def load_table(source: Any):
     """Read a training/validation table (parquet path) or pass a DataFrame through.
+
+    A list or tuple of sources is read as one table: the rows of all, in order, a run key that
+    an earlier source already holds counted once.
 
     Raises
     ------
@@ -121,6 +144,16 @@ def load_table(source: Any):
 
     if isinstance(source, pd.DataFrame):
         return source
+    if isinstance(source, (list, tuple)):
+        if not source:
+            raise RathealError("no training table given")
+        frames = [load_table(s) for s in source]
+        if len(frames) == 1:
+            return frames[0]
+        joined = pd.concat(frames, ignore_index=True)
+        if "run_key" in joined.columns:
+            joined = joined.drop_duplicates("run_key", keep="first", ignore_index=True)
+        return joined
     path = Path(source)
     if not path.is_file():
         raise RathealError(
@@ -149,7 +182,7 @@ def curve_table(source: Any, *, require_fit: bool = True) -> CurveTable:
     if isinstance(source, CurveTable):
         return source
     df = load_table(source)
-    name = str(source) if not hasattr(source, "columns") else "DataFrame"
+    name = source_name(source)
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
         raise RathealError(f"table {name} lacks the column(s) {missing}")

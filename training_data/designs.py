@@ -8,12 +8,17 @@ columns are allowed and ignored). The shipped designs live in ``training_data/de
   the response bends at low Kax (IFM = 6 BW / Kax grows like 1/Kax), and twice as dense in
   log Kax from 10 to 78.76 N/mm;
 - ``validation.csv``: a Latin hypercube (fixed seed, Kax sampled in log space) inside the same
-  range, with no scenario on the training grid, which training never sees.
+  range, with no scenario on the training grid, which training never sees;
+- ``active.csv`` (with ``active.plans.json``, its provenance): the runs that ``ratheal retrain``
+  chose by active learning where the surrogate was least certain, written from the retrain
+  plans by :func:`write_active_design` (``ratheal grid designs --from-plan PLAN.json``). The
+  surrogate trains on ``train`` and ``active``; none of them is near a validation scenario.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 from collections.abc import Sequence
@@ -41,6 +46,8 @@ __all__ = [
     "read_design_csv",
     "write_design_csv",
     "write_designs",
+    "write_active_design",
+    "plan_scenarios",
     "resolve_design",
 ]
 
@@ -49,7 +56,10 @@ DESIGN_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm")
 #: Folder of the shipped design CSVs.
 DESIGNS_DIR = Path(__file__).resolve().parent / "designs"
 #: Names accepted by :func:`resolve_design` besides a path.
-NAMED_DESIGNS = ("train", "validation")
+NAMED_DESIGNS = ("train", "validation", "active")
+#: Keys of a retrain plan copied into ``active.plans.json`` (docs/RETRAIN.md §2).
+_PLAN_PROVENANCE_KEYS = ("id", "created_utc", "based_on", "size", "settings_hash", "simulator",
+                         "status")
 
 #: Training-grid levels. BW: every 100 g over 250–550 g [paper range], plus 400 and 500 g
 #: (added in model-version-2 data, session 4): between 350 and 550 g the FE response changes
@@ -228,6 +238,94 @@ def write_designs(directory: str | os.PathLike[str] | None = None) -> dict[str, 
         "train": write_design_csv(training_grid(), folder / "train.csv"),
         "validation": write_design_csv(validation_design(), folder / "validation.csv"),
     }
+
+
+def plan_scenarios(plan: dict) -> list[Scenario]:
+    """The scenarios of a retrain plan (the JSON of ``ROOT/plans/<PLAN>.json``), in plan order.
+
+    Raises
+    ------
+    InputError
+        If the plan has no ``scenarios`` list or a scenario lacks a column.
+    """
+    rows = plan.get("scenarios")
+    if not isinstance(rows, list):
+        raise InputError("not a retrain plan: no 'scenarios' list")
+    try:
+        return [Scenario(**{c: float(row[c]) for c in DESIGN_COLUMNS}) for row in rows]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"retrain plan scenario without a valid {exc}") from exc
+
+
+def write_active_design(
+    plan_paths: Sequence[str | os.PathLike[str]],
+    directory: str | os.PathLike[str] | None = None,
+) -> dict[str, Path]:
+    """Write the scenarios of retrain plans as the design ``active.csv`` and its provenance.
+
+    The scenarios of all plans, in the order given, a scenario that an earlier plan already
+    holds counted once. ``active.plans.json`` records each plan's id, date, the model it was
+    chosen with, its FE settings hash, its selection method and seed, and the SHA-256 of the
+    plan file, so that the design can be traced to the retrains that chose it.
+
+    Parameters
+    ----------
+    plan_paths : sequence of path-like
+        Retrain plan files (``ROOT/plans/*.json``).
+    directory : path-like, optional
+        Destination folder (default: the shipped designs folder).
+
+    Returns
+    -------
+    dict of str to Path
+        ``{"active": <csv>, "active.plans": <json>}``.
+
+    Raises
+    ------
+    InputError
+        For no plan, an unreadable plan, or plans of different FE settings.
+    """
+    if not plan_paths:
+        raise InputError("--from-plan: give at least one retrain plan file")
+    scenarios: list[Scenario] = []
+    seen: set[tuple[float, float, float]] = set()
+    provenance = []
+    for plan_path in plan_paths:
+        path = Path(plan_path)
+        try:
+            raw = path.read_bytes()
+            plan = json.loads(raw)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read retrain plan {path}: {exc}") from exc
+        if not isinstance(plan, dict):
+            raise InputError(f"{path}: not a retrain plan (no JSON object)")
+        try:
+            chosen = plan_scenarios(plan)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from exc
+        for scenario in chosen:
+            if _point(scenario) not in seen:
+                seen.add(_point(scenario))
+                scenarios.append(scenario)
+        selection = plan.get("selection") or {}
+        provenance.append({
+            **{k: plan.get(k) for k in _PLAN_PROVENANCE_KEYS},
+            "file": path.name,
+            "sha256": hashlib.sha256(raw).hexdigest(),
+            "selection": {k: v for k, v in selection.items() if k != "runs"},
+        })
+    hashes = {p["settings_hash"] for p in provenance}
+    if len(hashes) > 1:
+        raise InputError(f"the plans use different FE settings ({', '.join(map(str, hashes))}): "
+                         "an active design holds runs of one setting")
+    folder = Path(directory) if directory is not None else DESIGNS_DIR
+    csv_path = write_design_csv(scenarios, folder / "active.csv")
+    json_path = folder / "active.plans.json"
+    tmp = json_path.with_name(f".{json_path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"scenarios": len(scenarios), "plans": provenance}, indent=1)
+                   + "\n", encoding="utf-8")
+    os.replace(tmp, json_path)
+    return {"active": csv_path, "active.plans": json_path}
 
 
 def read_design_csv(path: str | os.PathLike[str], name: str | None = None) -> Design:
