@@ -159,7 +159,10 @@ def load_model(path: str | os.PathLike | None = None) -> SurrogateModel:
     npz_path, json_path = model_paths(path)
     stem = json_path.with_suffix("")
     try:
-        key = (str(json_path.resolve()), json_path.stat().st_mtime_ns, npz_path.stat().st_mtime_ns)
+        # The files' identities (device, inode) and modification times: a rewritten or replaced
+        # file is read again (cheaper than resolving the path on every query).
+        j, n = os.stat(json_path), os.stat(npz_path)
+        key = (j.st_dev, j.st_ino, j.st_mtime_ns, n.st_dev, n.st_ino, n.st_mtime_ns)
     except OSError:
         which = json_path if not json_path.exists() else npz_path
         raise RathealError(

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import json
 import os
 import shutil
@@ -119,12 +120,19 @@ class ModelRef:
         return {"id": self.id, "source": self.source, "path": str(self.stem)}
 
 
+@functools.lru_cache(maxsize=8)
+def _model_files(stem: str | os.PathLike[str]) -> tuple[Path, str, str]:
+    """A model stem as a Path and its .json and .npz file names (cached: every query asks)."""
+    path = Path(stem)
+    return path, os.fspath(path.with_suffix(".json")), os.fspath(path.with_suffix(".npz"))
+
+
 def shipped_ref() -> ModelRef | None:
     """The shipped model, if it is installed (both files present)."""
-    from ratheal.surrogate.artifact import DEFAULT_MODEL_STEM
+    from ratheal.surrogate import artifact
 
-    stem = Path(DEFAULT_MODEL_STEM)
-    if stem.with_suffix(".json").is_file() and stem.with_suffix(".npz").is_file():
+    stem, json_file, npz_file = _model_files(artifact.DEFAULT_MODEL_STEM)
+    if os.path.isfile(json_file) and os.path.isfile(npz_file):
         return ModelRef(SHIPPED_ID, stem, "shipped")
     return None
 
@@ -172,6 +180,14 @@ class ModelStore:
         self.pointer_path = self.root / "current"
         self.history_path = self.root / "history.jsonl"
         self.lock_path = self.root / "retrain.lock"
+
+    @classmethod
+    def default(cls) -> ModelStore:
+        """The store at :func:`default_root`, shared by the calls made under the same
+        environment (a query asks for it every time; the paths are built once)."""
+        key = tuple(os.environ.get(name) for name in (HOME_ENV_VAR, "XDG_DATA_HOME",
+                                                       "LOCALAPPDATA", "HOME"))
+        return _default_store(key)
 
     # -- reading -------------------------------------------------------------------------------
 
@@ -460,3 +476,9 @@ def _read_holder(fd: int) -> dict[str, Any]:
     except (OSError, ValueError):
         holder = {}
     return holder if isinstance(holder, dict) else {}
+
+
+@functools.lru_cache(maxsize=8)
+def _default_store(environment: tuple[str | None, ...]) -> ModelStore:
+    """:meth:`ModelStore.default` for one set of environment values (they are the cache key)."""
+    return ModelStore()

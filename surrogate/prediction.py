@@ -165,7 +165,7 @@ def _resolve(model: SurrogateModel | str | os.PathLike | None) -> tuple[Surrogat
     if model is None:
         from ratheal.surrogate.model_store import ModelStore
 
-        ref = ModelStore().current()
+        ref = ModelStore.default().current()
         return load_model(ref.stem), {"id": ref.id, "source": ref.source}
     return load_model(model), {"id": None, "source": "file"}
 

@@ -21,6 +21,8 @@ Agreement with the SciPy fit is tested on FE curves (cost, parameters and t_heal
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ratheal.surrogate.sigmoid import sigmoid_curve, sigmoid_jacobian
@@ -123,33 +125,59 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9)
     return p, cost
 
 
+def _solve3_damped(jtj: list[list[float]], lam: float, rhs: list[float]) -> list[float]:
+    """Solve (JᵀJ + λ·(diag JᵀJ + 1e-12)·I) x = rhs for one 3×3 system by the adjugate, in
+    Python floats (a LAPACK call costs more than the arithmetic at this size); zeros if the
+    matrix is singular."""
+    (a, b, c), (d, e, f), (g, h, i) = jtj
+    a += lam * (a + 1e-12)
+    e += lam * (e + 1e-12)
+    i += lam * (i + 1e-12)
+    co00, co01, co02 = e * i - f * h, c * h - b * i, b * f - c * e
+    co10, co11, co12 = f * g - d * i, a * i - c * g, c * d - a * f
+    co20, co21, co22 = d * h - e * g, b * g - a * h, a * e - b * d
+    det = a * co00 + b * co10 + c * co20
+    if det == 0.0 or not math.isfinite(det):
+        return [0.0, 0.0, 0.0]
+    x, y, z = rhs
+    return [(co00 * x + co01 * y + co02 * z) / det, (co10 * x + co11 * y + co12 * z) / det,
+            (co20 * x + co21 * y + co22 * z) / det]
+
+
 def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1e-9):
-    """:func:`_levenberg_marquardt` for one curve on 1-D arrays (fewer numpy calls a step;
-    the same steps and stopping rules, so the same result to round-off)."""
+    """:func:`_levenberg_marquardt` for one curve (the same steps and stopping rules, so the
+    same result to round-off), written for the single query's speed: the logistic of the
+    current point is kept for its Jacobian, and the 3×3 step is solved in Python floats."""
     a, b, t0 = (float(v) for v in p)
-    r = sigmoid_curve(days, a, b, t0) - y
+    low_a, low_b, low_t0 = (float(v) for v in low)
+    high_a, high_b, high_t0 = (float(v) for v in high)
+    u = (days - t0) / b
+    s = 0.5 * (1.0 + np.tanh(0.5 * u))  # the logistic, as sigmoid.sigmoid_curve
+    r = a * s - y
     cost = 0.5 * float(r @ r)
     lam = 1e-3
-    eye = np.eye(3)
+    jac = np.empty((3, days.shape[0]))
     for _ in range(max_iterations):
-        kc, *cols = sigmoid_jacobian(days, a, b, t0)
-        jac = np.column_stack(cols)
-        jtj = jac.T @ jac
-        grad = jac.T @ (kc - y)
-        try:
-            step = np.linalg.solve(jtj + lam * (np.diag(jtj) + 1e-12) * eye, grad)
-        except np.linalg.LinAlgError:
-            step = np.zeros(3)
-        trial = np.minimum(np.maximum(np.array([a, b, t0]) - step, low), high)
-        tiny = bool(np.all(np.abs(trial - (a, b, t0)) <= xtol * (np.abs((a, b, t0)) + xtol)))
-        ta, tb, tt0 = (float(v) for v in trial)
-        r = sigmoid_curve(days, ta, tb, tt0) - y
-        new_cost = 0.5 * float(r @ r)
+        slope = a * s * (1.0 - s) / b  # dKc/dt, as sigmoid.sigmoid_jacobian
+        jac[0] = s
+        np.multiply(slope, u, out=jac[1])
+        jac[1] *= -1.0
+        np.negative(slope, out=jac[2])
+        step = _solve3_damped((jac @ jac.T).tolist(), lam, (jac @ r).tolist())
+        ta = min(max(a - step[0], low_a), high_a)
+        tb = min(max(b - step[1], low_b), high_b)
+        tt0 = min(max(t0 - step[2], low_t0), high_t0)
+        tiny = (abs(ta - a) <= xtol * (abs(a) + xtol) and abs(tb - b) <= xtol * (abs(b) + xtol)
+                and abs(tt0 - t0) <= xtol * (abs(t0) + xtol))
+        tu = (days - tt0) / tb
+        ts = 0.5 * (1.0 + np.tanh(0.5 * tu))
+        tr = ta * ts - y
+        new_cost = 0.5 * float(tr @ tr)
         better = new_cost < cost
         change = cost - new_cost if better else 0.0
         old = cost
         if better:
-            a, b, t0, cost = ta, tb, tt0, new_cost
+            a, b, t0, cost, u, s, r = ta, tb, tt0, new_cost, tu, ts, tr
             lam /= 3.0
         else:
             lam *= 4.0

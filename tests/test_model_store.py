@@ -49,6 +49,16 @@ def test_default_root_follows_ratheal_home_then_xdg(monkeypatch, tmp_path):
     assert default_root() == tmp_path / "user" / ".local" / "share" / "ratheal"
 
 
+def test_the_shared_default_store_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("RATHEAL_HOME", str(tmp_path / "a"))
+    first = ModelStore.default()
+    assert first.root == tmp_path / "a" and ModelStore.default() is first
+    monkeypatch.setenv("RATHEAL_HOME", str(tmp_path / "b"))
+    assert ModelStore.default().root == tmp_path / "b"
+    monkeypatch.setenv("RATHEAL_HOME", str(tmp_path / "a"))
+    assert ModelStore.default().root == tmp_path / "a"
+
+
 def test_empty_store_without_shipped_model_is_a_clear_error(tmp_path, no_shipped):
     store = ModelStore(tmp_path / "store")
     assert store.current_or_none() is None and store.model_ids() == []
