@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib
 import sys
-from importlib.metadata import PackageNotFoundError, version
 from typing import Annotated
 
 import typer
@@ -43,6 +42,10 @@ _state = {"debug": False}
 
 def package_version() -> str:
     """The installed version of the ratheal distribution."""
+    # importlib.metadata is imported here, not at the top: every command loads this module and
+    # only --version needs it (~10 ms of a `ratheal predict` process).
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version("ratheal")
     except PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
