@@ -310,6 +310,12 @@ def designs(
                      help="Write active.csv (+ active.plans.json) from these retrain plans "
                           "(repeatable) instead of train.csv and validation.csv."),
     ] = None,
+    done_in: Annotated[
+        Path | None,
+        typer.Option("--done-in", metavar="STORE",
+                     help="With --from-plan: only the plan runs stored as done in this run "
+                          "store folder (e.g. a model store's grid/)."),
+    ] = None,
     output_format: FormatOpt = "table",
 ) -> None:
     """Write the training grid and the Latin-hypercube validation design as CSV files.
@@ -317,8 +323,10 @@ def designs(
     With --from-plan: write the runs that `ratheal retrain` chose by active learning
     (ROOT/plans/*.json) as the design active.csv, with the plans' provenance beside it.
 
-    Example: ratheal grid designs --out /tmp/designs
+    Example: ratheal grid designs --from-plan ~/.local/share/ratheal/plans/PLAN.json
+    --done-in ~/.local/share/ratheal/grid
     """
+    from ratheal.fe_core.errors import InputError
     from ratheal.training_data.designs import (
         read_design_csv,
         write_active_design,
@@ -326,8 +334,10 @@ def designs(
     )
 
     check_format(output_format)
+    if done_in is not None and not from_plan:
+        raise InputError("--done-in needs --from-plan")
     if from_plan:
-        paths = write_active_design(from_plan, out)  # InputError: one line, exit code 2
+        paths = write_active_design(from_plan, out, done_in=done_in)  # InputError: exit 2
         written = {"active": (paths["active"], len(read_design_csv(paths["active"])))}
     else:
         written = {name: (path, len(read_design_csv(path)))

@@ -20,7 +20,7 @@ importlib.import_module("ratheal.cli.predict_cmd")  # registers `ratheal train`
 
 
 def _plan(path, plan_id, scenarios, settings_hash="s1"):
-    plan = {"id": plan_id, "created_utc": "2026-12-15T00:00:00Z", "based_on": "shipped",
+    plan = {"run_keys": [f"{plan_id}-{i}" for i in range(len(scenarios))],"id": plan_id, "created_utc": "2026-12-15T00:00:00Z", "based_on": "shipped",
             "size": len(scenarios), "settings_hash": settings_hash, "simulator": "fe",
             "status": "done", "selection": {"method": "max Kc SD", "seed": 7, "runs": []},
             "scenarios": [dict(zip(("bodyweight_g", "kax_n_per_mm", "gap_mm"), s, strict=True))
@@ -41,6 +41,20 @@ def test_active_design_holds_the_plans_scenarios_once_with_their_provenance(tmp_
     assert [p["id"] for p in record["plans"]] == ["p1", "p2"]
     assert record["plans"][0]["selection"] == {"method": "max Kc SD", "seed": 7}
     assert len(record["plans"][1]["sha256"]) == 64
+
+
+def test_active_design_can_keep_only_the_runs_stored_as_done(tmp_path):
+    from ratheal.training_data.runs import RunStore
+
+    plan = _plan(tmp_path / "p1.json", "p1", [(255.4, 95.31, 0.521), (300.0, 20.0, 1.0),
+                                              (520.5, 11.11, 1.75)])
+    store = RunStore(tmp_path / "grid")
+    store.write({"run_key": "p1-0", "status": "done"})
+    store.write({"run_key": "p1-1", "status": "failed"})  # p1-2: not run yet
+    paths = write_active_design([plan], tmp_path / "designs", done_in=tmp_path / "grid")
+    assert [s.bodyweight_g for s in read_design_csv(paths["active"]).scenarios] == [255.4]
+    record = json.loads(paths["active.plans"].read_text(encoding="utf-8"))["plans"][0]
+    assert (record["planned"], record["included"], record["only_stored_done"]) == (3, 1, True)
 
 
 def test_active_design_refuses_plans_of_different_settings_and_non_plans(tmp_path):

@@ -260,6 +260,8 @@ def plan_scenarios(plan: dict) -> list[Scenario]:
 def write_active_design(
     plan_paths: Sequence[str | os.PathLike[str]],
     directory: str | os.PathLike[str] | None = None,
+    *,
+    done_in: str | os.PathLike[str] | None = None,
 ) -> dict[str, Path]:
     """Write the scenarios of retrain plans as the design ``active.csv`` and its provenance.
 
@@ -274,6 +276,10 @@ def write_active_design(
         Retrain plan files (``ROOT/plans/*.json``).
     directory : path-like, optional
         Destination folder (default: the shipped designs folder).
+    done_in : path-like, optional
+        A run store folder (holding ``runs/``, e.g. a model store's ``grid/``): keep only the
+        scenarios whose run (by the plan's run key) is stored there as done — a retrain whose
+        budget ended before its plan did leaves the rest for later.
 
     Returns
     -------
@@ -303,16 +309,30 @@ def write_active_design(
             chosen = plan_scenarios(plan)
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from exc
+        if done_in is not None:
+            keys = plan.get("run_keys")
+            if not isinstance(keys, list) or len(keys) != len(chosen):
+                raise InputError(f"{path}: the plan's run_keys do not match its scenarios")
+            from ratheal.training_data.runs import RunStore
+
+            stored = RunStore(done_in).read_many(keys)
+            chosen = [s for s, k in zip(chosen, keys, strict=True)
+                      if stored.get(k, {}).get("status") == "done"]
+        included = 0
         for scenario in chosen:
             if _point(scenario) not in seen:
                 seen.add(_point(scenario))
                 scenarios.append(scenario)
+                included += 1
         selection = plan.get("selection") or {}
         provenance.append({
             **{k: plan.get(k) for k in _PLAN_PROVENANCE_KEYS},
             "file": path.name,
             "sha256": hashlib.sha256(raw).hexdigest(),
             "selection": {k: v for k, v in selection.items() if k != "runs"},
+            "planned": len(plan_scenarios(plan)),
+            "included": included,
+            "only_stored_done": done_in is not None,
         })
     hashes = {p["settings_hash"] for p in provenance}
     if len(hashes) > 1:
