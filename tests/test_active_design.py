@@ -20,7 +20,8 @@ importlib.import_module("ratheal.cli.predict_cmd")  # registers `ratheal train`
 
 
 def _plan(path, plan_id, scenarios, settings_hash="s1"):
-    plan = {"run_keys": [f"{plan_id}-{i}" for i in range(len(scenarios))],"id": plan_id, "created_utc": "2026-12-15T00:00:00Z", "based_on": "shipped",
+    plan = {"run_keys": [f"{plan_id}-{i}" for i in range(len(scenarios))], "id": plan_id,
+            "created_utc": "2026-12-15T00:00:00Z", "based_on": "shipped",
             "size": len(scenarios), "settings_hash": settings_hash, "simulator": "fe",
             "status": "done", "selection": {"method": "max Kc SD", "seed": 7, "runs": []},
             "scenarios": [dict(zip(("bodyweight_g", "kax_n_per_mm", "gap_mm"), s, strict=True))
