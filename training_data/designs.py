@@ -309,6 +309,7 @@ def write_active_design(
             chosen = plan_scenarios(plan)
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from exc
+        planned = len(chosen)
         if done_in is not None:
             keys = plan.get("run_keys")
             if not isinstance(keys, list) or len(keys) != len(chosen):
@@ -330,7 +331,7 @@ def write_active_design(
             "file": path.name,
             "sha256": hashlib.sha256(raw).hexdigest(),
             "selection": {k: v for k, v in selection.items() if k != "runs"},
-            "planned": len(plan_scenarios(plan)),
+            "planned": planned,
             "included": included,
             "only_stored_done": done_in is not None,
         })
