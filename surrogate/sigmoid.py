@@ -10,6 +10,7 @@ import numpy as np
 
 __all__ = [
     "HEAL_LEVEL_PERCENT",
+    "logistic",
     "sigmoid_curve",
     "sigmoid_jacobian",
     "t_heal_sigmoid",
@@ -20,8 +21,8 @@ __all__ = [
 HEAL_LEVEL_PERCENT = 90.0
 
 
-def _logistic(u: np.ndarray) -> np.ndarray:
-    # 1/(1+exp(-u)) without overflow warnings for large |u|.
+def logistic(u: np.ndarray) -> np.ndarray:
+    """1 / (1 + exp(−u)), without overflow warnings for large |u|."""
     return 0.5 * (1.0 + np.tanh(0.5 * u))
 
 
@@ -38,7 +39,7 @@ def sigmoid_curve(days: np.ndarray, a: np.ndarray, b: np.ndarray, t0: np.ndarray
     ndarray, shape (m, T) (or (T,) for scalar parameters)
     """
     a, b, t0 = (np.asarray(v, dtype=float)[..., None] for v in (a, b, t0))
-    return a * _logistic((np.asarray(days, dtype=float) - t0) / b)
+    return a * logistic((np.asarray(days, dtype=float) - t0) / b)
 
 
 def sigmoid_jacobian(
@@ -52,7 +53,7 @@ def sigmoid_jacobian(
     """
     a, b, t0 = (np.asarray(v, dtype=float)[..., None] for v in (a, b, t0))
     u = (np.asarray(days, dtype=float) - t0) / b
-    s = _logistic(u)
+    s = logistic(u)
     slope = a * s * (1.0 - s) / b  # dKc/dt
     return a * s, s, -slope * u, -slope
 

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from ratheal.surrogate.sigmoid import sigmoid_curve, sigmoid_jacobian
+from ratheal.surrogate.sigmoid import logistic, sigmoid_curve, sigmoid_jacobian
 from ratheal.training_data.fitting import DEFAULT_BOUNDS
 
 __all__ = ["fit_sigmoid_batch", "start_points", "parameter_gain"]
@@ -152,7 +152,7 @@ def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1
     low_a, low_b, low_t0 = (float(v) for v in low)
     high_a, high_b, high_t0 = (float(v) for v in high)
     u = (days - t0) / b
-    s = 0.5 * (1.0 + np.tanh(0.5 * u))  # the logistic, as sigmoid.sigmoid_curve
+    s = logistic(u)
     r = a * s - y
     cost = 0.5 * float(r @ r)
     lam = 1e-3
@@ -170,7 +170,7 @@ def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1
         tiny = (abs(ta - a) <= xtol * (abs(a) + xtol) and abs(tb - b) <= xtol * (abs(b) + xtol)
                 and abs(tt0 - t0) <= xtol * (abs(t0) + xtol))
         tu = (days - tt0) / tb
-        ts = 0.5 * (1.0 + np.tanh(0.5 * tu))
+        ts = logistic(tu)
         tr = ta * ts - y
         new_cost = 0.5 * float(tr @ tr)
         better = new_cost < cost

@@ -28,6 +28,7 @@ from pathlib import Path
 from ratheal.fe_core.csv_rows import read_csv_rows
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
+from ratheal.training_data.runs import RunStore, atomic_write_bytes
 
 __all__ = [
     "DESIGN_COLUMNS",
@@ -219,9 +220,7 @@ def write_design_csv(scenarios: Sequence[Scenario], path: str | os.PathLike[str]
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    tmp.write_text(_csv_text(scenarios), encoding="utf-8")
-    os.replace(tmp, target)
+    atomic_write_bytes(target, _csv_text(scenarios).encode("utf-8"))
     return target
 
 
@@ -314,8 +313,6 @@ def write_active_design(
             keys = plan.get("run_keys")
             if not isinstance(keys, list) or len(keys) != len(chosen):
                 raise InputError(f"{path}: the plan's run_keys do not match its scenarios")
-            from ratheal.training_data.runs import RunStore
-
             stored = RunStore(done_in).read_many(keys)
             chosen = [s for s, k in zip(chosen, keys, strict=True)
                       if stored.get(k, {}).get("status") == "done"]
@@ -342,10 +339,8 @@ def write_active_design(
     folder = Path(directory) if directory is not None else DESIGNS_DIR
     csv_path = write_design_csv(scenarios, folder / "active.csv")
     json_path = folder / "active.plans.json"
-    tmp = json_path.with_name(f".{json_path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"scenarios": len(scenarios), "plans": provenance}, indent=1)
-                   + "\n", encoding="utf-8")
-    os.replace(tmp, json_path)
+    atomic_write_bytes(json_path, (json.dumps({"scenarios": len(scenarios), "plans": provenance},
+                                              indent=1) + "\n").encode("utf-8"))
     return {"active": csv_path, "active.plans": json_path}
 
 
