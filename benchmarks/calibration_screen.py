@@ -32,6 +32,8 @@ Usage::
                                                         # thresholds + stimulus radius
     python benchmarks/calibration_screen.py --screen round4 --base current --designs 16 \
         --seed 7 --bounds stimulus_radius_mm=0.95:1.25 ed_bone_high=0.10:0.20   # refine a box
+    python benchmarks/calibration_screen.py --screen round5 --base current --designs 24
+                                                        # thresholds + graded rates + moment
     python benchmarks/calibration_screen.py --screen chosen --base paper --resolution default
     python benchmarks/calibration_screen.py --screen trends --base current
     python benchmarks/calibration_screen.py --screen round2             # softer initial tissue
@@ -209,6 +211,32 @@ def round4_variants(s, designs: int, seed: int,
             name += f", M {moment:g}"
             variant = _load(s, moment_x_bw_mm=moment)
         out[name] = _rules(variant, **kw)
+    return out
+
+
+ROUND5_BOUNDS = {  # [assume] ranges; graded rates slow formation near the window edges, so
+    # the windows may be wider and the moment smaller than round 3's
+    "ev_cart_low": (-0.075, -0.04),
+    "ev_cart_high": (-0.02, -0.009),
+    "ed_cart_high": (0.20, 0.45),
+    "ed_bone_high": (0.25, 0.50),
+    "rate_ramp_fraction": (0.2, 0.7),
+    "moment_x_bw_mm": (15.0, 40.0),
+}
+
+
+def round5_variants(s, designs: int, seed: int,
+                    bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+    """Round 5: the four thresholds, the graded-rate ramp fraction and the bending moment
+    normal to the fixator plane (tissue moduli as the defaults); ``bounds`` overrides ranges
+    of ``ROUND5_BOUNDS``."""
+    out = {}
+    for i, kw in enumerate(_lhs({**ROUND5_BOUNDS, **(bounds or {})}, designs, seed)):
+        kw["rate_ramp_fraction"] = round(kw["rate_ramp_fraction"], 2)
+        moment = round(kw.pop("moment_x_bw_mm"), 1)
+        name = (f"R5 {i:02d}: {_threshold_label(kw)}, f {kw['rate_ramp_fraction']:g}, "
+                f"M {moment:g}")
+        out[name] = _rules(_load(s, moment_x_bw_mm=moment), **kw)
     return out
 
 
@@ -411,9 +439,8 @@ SCREENS: dict[str, Callable] = {}
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--screen", default="drivers", choices=(
-        "drivers", "load", "ifm", "lhs", "round3", "round4", "chosen", "trends", "custom", "round2",
-        "round2-ifm",
-        "round2-bending"))
+        "drivers", "load", "ifm", "lhs", "round3", "round4", "round5", "chosen", "trends",
+        "custom", "round2", "round2-ifm", "round2-bending"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
                    help="settings the screen varies: the paper's rat preset or the defaults")
     p.add_argument("--resolution", default="coarse")
@@ -466,8 +493,9 @@ def main(argv: list[str] | None = None) -> int:
         variants = lhs_variants(base, args.designs, args.seed)
     elif args.screen == "round3":
         variants = round3_variants(base, args.designs, args.seed)
-    elif args.screen == "round4":
-        variants = round4_variants(base, args.designs, args.seed, dict(
+    elif args.screen in ("round4", "round5"):
+        make = round4_variants if args.screen == "round4" else round5_variants
+        variants = make(base, args.designs, args.seed, dict(
             (b.partition("=")[0], tuple(float(v) for v in b.partition("=")[2].split(":")))
             for b in args.bounds))
     elif args.screen == "custom":

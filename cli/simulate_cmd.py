@@ -87,6 +87,10 @@ def simulate_command(
     stimulus_radius: Annotated[float, typer.Option(
         help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
              "this radius (0 = element-wise, the default; docs/HEALING.md).")] = 0.0,
+    rate_ramp_fraction: Annotated[float | None, typer.Option(
+        help="Graded rates: formation falls to 0 at the window edges and resorption rises "
+             "outside them over this fraction of each edge's scale (0 = all-or-nothing "
+             "rates; default: the --thresholds preset's value; docs/ASSUMPTIONS.md).")] = None,
     output_format: Annotated[str, typer.Option("--format", help="table, json or csv.")] = "table",
     out: Annotated[Path | None, typer.Option(help="Write the result to this file instead of "
                                              "stdout.")] = None,
@@ -125,6 +129,11 @@ def simulate_command(
         raise InputError(f"--stimulus-radius must be a number >= 0 mm, got {stimulus_radius}")
     if stimulus_radius > 0:
         rules = dataclasses.replace(rules, stimulus_radius_mm=stimulus_radius)
+    if rate_ramp_fraction is not None:
+        if not math.isfinite(rate_ramp_fraction) or rate_ramp_fraction < 0:
+            raise InputError(
+                f"--rate-ramp-fraction must be a number >= 0, got {rate_ramp_fraction}")
+        rules = dataclasses.replace(rules, rate_ramp_fraction=rate_ramp_fraction)
     for path, suffixes, name in ((out, None, "--out"), (plot, (".png", ".pdf", ".svg"), "--plot")):
         if path is not None and not path.parent.exists():
             raise InputError(f"{name}: folder {str(path.parent)!r} does not exist")

@@ -54,6 +54,7 @@ __all__ = [
     "stimuli",
     "formation_masks",
     "understimulated_mask",
+    "graded_window_depth",
     "update_concentrations",
 ]
 
@@ -310,6 +311,61 @@ def understimulated_mask(
     return (ev >= rules.ev_bone_low) & (ev <= rules.ev_bone_high) & (ed < rules.ed_bone_low)
 
 
+def _interval_depth(x: NDArray[np.float64], low: float, high: float, ramp_low: float,
+                    ramp_high: float) -> NDArray[np.float64]:
+    """Signed depth of ``x`` in [low, high]: min((x − low)/ramp_low, (high − x)/ramp_high)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        below = (x - low) / ramp_low if ramp_low > 0 else np.where(x >= low, np.inf, -np.inf)
+        above = (high - x) / ramp_high if ramp_high > 0 else np.where(x <= high, np.inf, -np.inf)
+    return np.minimum(below, above)
+
+
+def graded_window_depth(
+    ev: ArrayLike, ed: ArrayLike, rules: RuleSettings | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Signed, ramp-normalised depth of (εv, εd) in the cartilage and the bone window.
+
+    Used by :func:`update_concentrations` when ``rules.rate_ramp_fraction`` f > 0 [assume,
+    docs/ASSUMPTIONS.md "Graded rates"]. For each window the depth is the smaller of the two
+    stimuli's interval depths, each edge's distance divided by its ramp: f × half the window's
+    εv width for the εv edges, f × the edge value for the upper εd edges, f × ed_bone_low for
+    the lower εd edge of bone (the cartilage window's lower εd edge is 0, which εd ≥ 0 never
+    crosses). Positive inside, negative outside, 0 on an edge; ±1 one ramp inside / outside.
+
+    Parameters
+    ----------
+    ev, ed : array_like
+        Volumetric and distortional strain per element (same shape), fractions.
+    rules : RuleSettings, optional
+        Thresholds and ``rate_ramp_fraction`` (must be > 0 here).
+
+    Returns
+    -------
+    depth_cartilage, depth_bone : ndarray
+    """
+    rules = RuleSettings() if rules is None else rules
+    f = rules.rate_ramp_fraction
+    if not (np.isfinite(f) and f > 0):
+        raise RathealError(f"rate_ramp_fraction must be finite and > 0 here, got {f!r}")
+    ev = np.asarray(ev, dtype=float)
+    ed = np.asarray(ed, dtype=float)
+    if ev.shape != ed.shape:
+        raise RathealError(f"ev and ed must have the same shape, got {ev.shape} and {ed.shape}")
+    cart_ev_ramp = f * (rules.ev_cart_high - rules.ev_cart_low) / 2
+    bone_ev_ramp = f * (rules.ev_bone_high - rules.ev_bone_low) / 2
+    cart = np.minimum(
+        _interval_depth(ev, rules.ev_cart_low, rules.ev_cart_high, cart_ev_ramp, cart_ev_ramp),
+        _interval_depth(ed, rules.ed_cart_low, rules.ed_cart_high, 0.0,
+                        f * rules.ed_cart_high),
+    )
+    bone = np.minimum(
+        _interval_depth(ev, rules.ev_bone_low, rules.ev_bone_high, bone_ev_ramp, bone_ev_ramp),
+        _interval_depth(ed, rules.ed_bone_low, rules.ed_bone_high, f * rules.ed_bone_low,
+                        f * rules.ed_bone_high),
+    )
+    return cart, bone
+
+
 def update_concentrations(
     c_bone: ArrayLike,
     c_cart: ArrayLike,
@@ -359,6 +415,12 @@ def update_concentrations(
     3. **Cartilage formation** where the cartilage window holds, from connective tissue only:
        ``c_cart += min(r, 1 − c_bone − c_cart)``.
 
+    **Graded rates** (``rate_ramp_fraction`` f > 0 [assume]): the same steps, with the
+    all-or-nothing ``r`` replaced per element by ``r · min(1, depth)`` for formation (depth > 0)
+    and ``r · min(1, −depth)`` for resorption (depth < 0), ``depth`` from
+    :func:`graded_window_depth`; the windows' masks are ``depth ≥ 0``. f = 0 is the paper's rule
+    exactly (same code path, identical numbers).
+
     Consequences: no concentration changes by more than ``r`` in one step; a full-bone element
     (c_bone = 1) in the bone window stays 1; where both windows hold (the touching edge),
     bone takes the connective tissue first. Because resorption runs first, with the default
@@ -385,8 +447,24 @@ def update_concentrations(
     cb = np.clip(cb, 0.0, 1.0)
     cc = np.clip(cc, 0.0, 1.0 - cb)
     rate = rules.rate_per_day * dt_days
+    f = rules.rate_ramp_fraction
+    if not (np.isfinite(f) and f >= 0):
+        raise RathealError(f"rate_ramp_fraction must be finite and >= 0, got {f!r}")
 
-    cart_forms, bone_forms = formation_masks(ev, ed, rules)
+    if f == 0:
+        cart_forms, bone_forms = formation_masks(ev, ed, rules)
+        cart_form_rate = cart_resorb_rate = bone_form_rate = bone_resorb_rate = rate
+    else:
+        cart_depth, bone_depth = graded_window_depth(ev, ed, rules)
+        cart_forms, bone_forms = cart_depth >= 0, bone_depth >= 0
+        cart_form_rate = rate * np.clip(cart_depth, 0.0, 1.0)
+        bone_form_rate = rate * np.clip(bone_depth, 0.0, 1.0)
+        cart_resorb_rate = rate * np.clip(-cart_depth, 0.0, 1.0)
+        bone_resorb_rate = rate * np.clip(-bone_depth, 0.0, 1.0)
+        if rules.resorption == "outside_all_windows":
+            # resorbed only where neither window holds: the shallower of the two depths
+            both = rate * np.clip(-np.maximum(cart_depth, bone_depth), 0.0, 1.0)
+            cart_resorb_rate = bone_resorb_rate = both
 
     # 1. resorption
     if rules.resorption == "outside_own_window":
@@ -399,11 +477,11 @@ def update_concentrations(
         bone_resorbed = bone_resorbed & ~understimulated_mask(ev, ed, rules)
     elif rules.understimulated_bone != "resorbed":
         raise RathealError(f"unknown understimulated_bone mode {rules.understimulated_bone!r}")
-    cb = np.where(bone_resorbed, np.maximum(cb - rate, 0.0), cb)
-    cc = np.where(cart_resorbed, np.maximum(cc - rate, 0.0), cc)
+    cb = np.where(bone_resorbed, np.maximum(cb - bone_resorb_rate, 0.0), cb)
+    cc = np.where(cart_resorbed, np.maximum(cc - cart_resorb_rate, 0.0), cc)
 
     # 2. bone formation
-    gain = np.where(bone_forms, np.minimum(rate, 1.0 - cb), 0.0)
+    gain = np.where(bone_forms, np.minimum(bone_form_rate, 1.0 - cb), 0.0)
     free = np.maximum(1.0 - cb - cc, 0.0)
     if rules.competition == "bone_replaces_cartilage":
         cc = cc - np.minimum(np.maximum(gain - free, 0.0), cc)
@@ -415,7 +493,7 @@ def update_concentrations(
 
     # 3. cartilage formation (connective tissue only)
     free = np.maximum(1.0 - cb - cc, 0.0)
-    cc = cc + np.where(cart_forms, np.minimum(rate, free), 0.0)
+    cc = cc + np.where(cart_forms, np.minimum(cart_form_rate, free), 0.0)
 
     # guard the bounds against round-off
     cb = np.clip(cb, 0.0, 1.0)

@@ -216,6 +216,16 @@ class RuleSettings:
     #: scale, so their outcome depends on the mesh (docs/HEALING.md, "Mesh dependence");
     #: 0 = the paper's element-wise rules.
     stimulus_radius_mm: float = 0.0
+    #: Graded rates [assume; the paper's rates are all-or-nothing: 7 % a day inside a window,
+    #: 7 % resorption outside]. With a fraction f > 0 the daily change of a tissue is
+    #: ``rate_per_day · clip(s, −1, 1)``, where s is the signed depth of (εv, εd) in that
+    #: tissue's window, each edge's distance measured in ramps of f × a scale of that edge
+    #: (εv: half the window's εv width; εd upper edge: the edge value; εd lower edge of bone:
+    #: ed_bone_low). Formation thus falls continuously to 0 at the edges and resorption rises
+    #: continuously outside them, like the fuzzy-logic rules of the same model family (Simon
+    #: et al. 2011, CMBBE 14:79). 0 = the paper's all-or-nothing rule
+    #: (``rules.graded_window_depth``; docs/rules_and_fixator.md).
+    rate_ramp_fraction: float = 0.0
 
     @property
     def ev_bone_low(self) -> float:
@@ -244,6 +254,7 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
     ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
     distortional_definition="octahedral", competition="bone_replaces_cartilage",
     resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
+    rate_ramp_fraction=0.0,
 )
 
 
@@ -305,7 +316,10 @@ def settings_to_dict(settings: Any) -> dict[str, Any]:
 #: Settings added after model version 2, with the value that reproduces the earlier model.
 #: :func:`settings_hash` leaves such a field out while it holds that value, so the run keys of
 #: the shipped dataset stay valid when a neutral field is added (section, field) → value.
-HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {("rules", "stimulus_radius_mm"): 0.0}
+HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {
+    ("rules", "stimulus_radius_mm"): 0.0,
+    ("rules", "rate_ramp_fraction"): 0.0,
+}
 
 
 def _without_neutral_fields(data: dict[str, Any]) -> dict[str, Any]:
