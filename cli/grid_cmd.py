@@ -51,6 +51,14 @@ ResolutionOpt = Annotated[
 DaysOpt = Annotated[
     int | None, typer.Option("--days", help="Simulated days (default: the model's 84).")
 ]
+ThresholdsOpt = Annotated[
+    str,
+    typer.Option(
+        "--thresholds",
+        help="Tissue-rule preset of the runs: rat (the defaults), paper-rat or sheep; "
+        "run keys include it, so presets never mix in a store.",
+    ),
+]
 StoreOpt = Annotated[
     Path | None,
     typer.Option(
@@ -69,19 +77,39 @@ SimulatorOpt = Annotated[
 ]
 
 
-def _settings(resolution: str, days: int | None) -> ModelSettings:
+def _settings(resolution: str, days: int | None, thresholds: str = "rat") -> ModelSettings:
     from ratheal.fe_core import settings as fe_settings
     from ratheal.fe_core.errors import InputError
 
     known = tuple(getattr(fe_settings, "RESOLUTIONS", _RESOLUTIONS))
     if resolution not in known:
         raise InputError(f"--resolution must be one of {', '.join(known)}, got {resolution!r}")
-    changes: dict[str, object] = {"mesh": fe_settings.MeshSettings(resolution=resolution)}
+    changes: dict[str, object] = {"mesh": fe_settings.MeshSettings(resolution=resolution),
+                                  "rules": fe_settings.threshold_preset(thresholds)}
     if days is not None:
         if days < 1:
             raise InputError(f"--days must be >= 1, got {days}")
         changes["days"] = days
     return fe_settings.ModelSettings().replace(**changes)
+
+
+def _refuse_other_settings_in_package_store(store: Path | None, settings: ModelSettings,
+                                            simulator: str | None) -> None:
+    """The package store holds the shipped tables of the default settings: runs with another
+    resolution, preset or horizon would rewrite ``data/<design>.parquet`` there, so they need
+    their own ``--store``."""
+    from ratheal.fe_core.errors import InputError
+    from ratheal.fe_core.settings import ModelSettings, settings_hash
+    from ratheal.training_data.store import PACKAGE_STORE, default_store_dir
+
+    target = Path(store) if store is not None else default_store_dir()
+    if simulator is not None or target.resolve() != PACKAGE_STORE.resolve():
+        return
+    if settings_hash(settings) != settings_hash(ModelSettings()):
+        raise InputError(
+            "the package store holds the shipped tables of the default settings; runs with "
+            "another --resolution, --thresholds or --days need their own --store DIR"
+        )
 
 
 def _simulator(name: str | None) -> str:
@@ -113,6 +141,7 @@ def run(
     ] = None,
     resolution: ResolutionOpt = "default",
     days: DaysOpt = None,
+    thresholds: ThresholdsOpt = "rat",
     store: StoreOpt = None,
     retry_failed: Annotated[
         bool, typer.Option("--retry-failed", help="Run again the runs stored as failed.")
@@ -146,7 +175,8 @@ def run(
         raise InputError("--scheduler needs --backend dask")
     if jobs is not None and jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
-    settings = _settings(resolution, days)
+    settings = _settings(resolution, days, thresholds)
+    _refuse_other_settings_in_package_store(store, settings, simulator)
     chosen = resolve_design(design)
     summary = run_design(
         chosen,
@@ -191,6 +221,7 @@ def status(
     design: DesignOpt = "train",
     resolution: ResolutionOpt = "default",
     days: DaysOpt = None,
+    thresholds: ThresholdsOpt = "rat",
     store: StoreOpt = None,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
@@ -204,7 +235,8 @@ def status(
 
     check_format(output_format)
     state = grid_status(
-        resolve_design(design), _settings(resolution, days), store, _simulator(simulator)
+        resolve_design(design), _settings(resolution, days, thresholds), store,
+        _simulator(simulator),
     )
     table = state.table
     if output_format == "json":
@@ -243,6 +275,7 @@ def report(
     ] = None,
     resolution: ResolutionOpt = "default",
     days: DaysOpt = None,
+    thresholds: ThresholdsOpt = "rat",
     store: StoreOpt = None,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
@@ -262,7 +295,8 @@ def report(
     if plot is not None and plot.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise InputError(f"--plot must end in .png, .pdf or .svg, got {plot.name!r}")
     chosen = resolve_design(design)
-    frame = design_table(chosen, _settings(resolution, days), store, _simulator(simulator))
+    frame = design_table(chosen, _settings(resolution, days, thresholds), store,
+                         _simulator(simulator))
     if frame.empty:
         raise RathealError(
             f"no stored runs for design {chosen.name!r} at resolution {resolution!r}; "

@@ -226,3 +226,28 @@ def test_sigkill_the_whole_process_group_then_resume(tmp_path: Path) -> None:
         store / "data" / "kill.parquet"
     ).shape[0] <= len(before)
     _finish_and_check(design, store, before)
+
+
+def test_thresholds_preset_keys_runs_apart(grid_app, tmp_path: Path) -> None:
+    common = ["--store", str(tmp_path / "store"), "--simulator", TEST_SIM, "--days", str(DAYS),
+              "--design", str(_design(tmp_path, 4))]
+    runner = CliRunner()
+    run = runner.invoke(grid_app, ["grid", "run", *common, "--jobs", "1", "-q"])
+    assert run.exit_code == 0 and "4 done" in run.output
+    other = runner.invoke(grid_app, ["grid", "status", *common, "--thresholds", "sheep"])
+    assert "4 runs: 0 done, 0 failed, 4 pending" in other.output
+    same = runner.invoke(grid_app, ["grid", "status", *common, "--thresholds", "rat"])
+    assert "4 runs: 4 done" in same.output
+
+
+def test_package_store_refuses_other_settings(monkeypatch, capsys, tmp_path: Path) -> None:
+    monkeypatch.delenv("RATHEAL_GRID_STORE", raising=False)
+    before = sorted(p.name for p in (Path(app_module.__file__).parents[1]
+                                     / "training_data" / "data").glob("*"))
+    code, _, err = _main(monkeypatch, capsys, "grid", "run", "--design", "validation",
+                         "--thresholds", "sheep", "--jobs", "1")
+    assert code == 2
+    assert err.count("\n") == 1 and "need their own --store" in err
+    after = sorted(p.name for p in (Path(app_module.__file__).parents[1]
+                                    / "training_data" / "data").glob("*"))
+    assert after == before
