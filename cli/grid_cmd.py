@@ -55,7 +55,8 @@ ThresholdsOpt = Annotated[
     str,
     typer.Option(
         "--thresholds",
-        help="Tissue-rule preset of the runs: rat (the defaults), paper-rat or sheep; "
+        help="Tissue-rule preset of the runs: rat (the defaults), paper-rat, sheep or "
+        "rat-graded; "
         "run keys include it, so presets never mix in a store.",
     ),
 ]

@@ -83,7 +83,9 @@ def simulate_command(
     resolution: Annotated[str, typer.Option(help="Mesh: coarse, default, fine or finer.")]
     = "default",
     thresholds: Annotated[str, typer.Option(help="Tissue rules: rat (calibrated defaults), "
-                                            "paper-rat (the paper's values) or sheep.")] = "rat",
+                                            "paper-rat (the paper's values), sheep or rat-graded "
+                                            "(graded rates, docs/CALIBRATION.md round 5).")]
+    = "rat",
     stimulus_radius: Annotated[float, typer.Option(
         help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
              "this radius (0 = element-wise, the default; docs/HEALING.md).")] = 0.0,

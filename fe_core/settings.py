@@ -32,6 +32,8 @@ __all__ = [
     "RAT_THRESHOLDS",
     "PAPER_RAT_THRESHOLDS",
     "threshold_preset",
+    "THRESHOLD_PRESETS",
+    "GRADED_RAT_THRESHOLDS",
     "SHEEP_THRESHOLDS",
     "paper_rat_settings",
     "ModelSettings",
@@ -258,15 +260,37 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
 )
 
 
+#: Graded rates with their own thresholds [assume: ratheal's calibration, docs/CALIBRATION.md
+#: round 5, design "e0", chosen at the default mesh with the default load case and tissue
+#: moduli]: −5.5 %, −1.24 %, 23.67 %, 25.26 %, ramp fraction 0.40. Closer to the paper's
+#: calibration outcomes at the default mesh than the defaults, but more mesh-dependent
+#: (docs/HEALING.md), so a preset for studies; every rule field is spelled out.
+GRADED_RAT_THRESHOLDS = RuleSettings(
+    ev_cart_low=-0.055, ev_cart_high=-0.0124, ed_cart_high=0.2367, ed_bone_high=0.2526,
+    ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
+    distortional_definition="octahedral", competition="bone_replaces_cartilage",
+    resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
+    rate_ramp_fraction=0.40,
+)
+
+#: Names accepted by :func:`threshold_preset` (and ``--thresholds`` on the command line).
+THRESHOLD_PRESETS: dict[str, RuleSettings] = {
+    "rat": RAT_THRESHOLDS,
+    "paper-rat": PAPER_RAT_THRESHOLDS,
+    "sheep": SHEEP_THRESHOLDS,
+    "rat-graded": GRADED_RAT_THRESHOLDS,
+}
+
+
 def threshold_preset(name: str) -> RuleSettings:
-    """Rule settings by preset name: ``rat`` (defaults), ``paper-rat`` or ``sheep``."""
-    presets = {"rat": RAT_THRESHOLDS, "paper-rat": PAPER_RAT_THRESHOLDS,
-               "sheep": SHEEP_THRESHOLDS}
-    if name not in presets:
+    """Rule settings by preset name: ``rat`` (defaults), ``paper-rat``, ``sheep`` or
+    ``rat-graded`` (:data:`THRESHOLD_PRESETS`)."""
+    if name not in THRESHOLD_PRESETS:
         from ratheal.fe_core.errors import InputError
 
-        raise InputError(f"unknown thresholds {name!r}; choose rat, paper-rat or sheep")
-    return presets[name]
+        raise InputError(f"unknown thresholds {name!r}; choose "
+                         + ", ".join(THRESHOLD_PRESETS))
+    return THRESHOLD_PRESETS[name]
 
 
 @dataclass(frozen=True)

@@ -111,3 +111,16 @@ def test_ramp_fraction_validated_and_hash_neutral_at_zero() -> None:
     base = RuleSettings()
     assert settings_hash(dataclasses.replace(base, rate_ramp_fraction=0.0)) == settings_hash(base)
     assert settings_hash(dataclasses.replace(base, rate_ramp_fraction=0.3)) != settings_hash(base)
+
+
+def test_graded_preset_is_spelled_out_and_selectable() -> None:
+    from ratheal.fe_core.errors import InputError
+    from ratheal.fe_core.settings import GRADED_RAT_THRESHOLDS, threshold_preset
+
+    preset = threshold_preset("rat-graded")
+    assert preset is GRADED_RAT_THRESHOLDS
+    assert (preset.ev_cart_low, preset.ev_cart_high, preset.ed_cart_high, preset.ed_bone_high,
+            preset.rate_ramp_fraction) == (-0.055, -0.0124, 0.2367, 0.2526, 0.40)
+    assert preset.stimulus_radius_mm == 0.0 and preset.rate_per_day == 0.07
+    with pytest.raises(InputError, match="rat-graded"):
+        threshold_preset("fuzzy")
