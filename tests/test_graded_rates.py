@@ -124,3 +124,18 @@ def test_graded_preset_is_spelled_out_and_selectable() -> None:
     assert preset.stimulus_radius_mm == 0.0 and preset.rate_per_day == 0.07
     with pytest.raises(InputError, match="rat-graded"):
         threshold_preset("fuzzy")
+
+
+def test_cli_preset_and_ramp_override_reach_the_run_settings() -> None:
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", "from ratheal.cli.app import main; main()", "simulate",
+         "--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "1",
+         "--resolution", "coarse", "--thresholds", "rat-graded", "--rate-ramp-fraction", "0.25",
+         "--format", "json", "--quiet"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    rules = json.loads(done.stdout)["settings"]["rules"]
+    assert rules["rate_ramp_fraction"] == 0.25 and rules["ev_cart_high"] == -0.0124

@@ -71,6 +71,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
         ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "-1"],
         ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "nan"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "-0.1"],
+        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "inf"],
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(args):
