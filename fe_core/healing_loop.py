@@ -102,8 +102,13 @@ class HealingModel:
             if name in REGIONS
         }
         centroids = self.mesh.nodes[self.mesh.elements[self.healing, :4]].mean(axis=1)
+        scope = s.rules.stimulus_average_scope
+        if scope not in ("healing_region", "same_region"):
+            raise InputError(f"unknown stimulus_average_scope {scope!r}; choose "
+                             "healing_region or same_region")
         self.stimulus_average = neighbourhood_average_matrix(
-            centroids, volumes[self.healing], s.rules.stimulus_radius_mm)
+            centroids, volumes[self.healing], s.rules.stimulus_radius_mm,
+            groups=self.mesh.region[self.healing] if scope == "same_region" else None)
 
     def stimuli(self, strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """εv, εd the rules see in each healing element (averaged over the stimulus radius)."""

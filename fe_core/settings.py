@@ -218,6 +218,11 @@ class RuleSettings:
     #: scale, so their outcome depends on the mesh (docs/HEALING.md, "Mesh dependence");
     #: 0 = the paper's element-wise rules.
     stimulus_radius_mm: float = 0.0
+    #: Which elements the stimulus average of ``stimulus_radius_mm`` takes in [assume]:
+    #: "healing_region" (all healing-region elements within the radius) or "same_region"
+    #: (only those of the element's own part — periosteal, gap or endosteal — so that the
+    #: gap's strains do not enter the callus's stimuli). No effect at radius 0.
+    stimulus_average_scope: Literal["healing_region", "same_region"] = "healing_region"
     #: Graded rates [assume; the paper's rates are all-or-nothing: 7 % a day inside a window,
     #: 7 % resorption outside]. With a fraction f > 0 the daily change of a tissue is
     #: ``rate_per_day · clip(s, −1, 1)``, where s is the signed depth of (εv, εd) in that
@@ -256,7 +261,7 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
     ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
     distortional_definition="octahedral", competition="bone_replaces_cartilage",
     resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
-    rate_ramp_fraction=0.0,
+    stimulus_average_scope="healing_region", rate_ramp_fraction=0.0,
 )
 
 
@@ -270,7 +275,7 @@ GRADED_RAT_THRESHOLDS = RuleSettings(
     ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
     distortional_definition="octahedral", competition="bone_replaces_cartilage",
     resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
-    rate_ramp_fraction=0.40,
+    stimulus_average_scope="healing_region", rate_ramp_fraction=0.40,
 )
 
 #: Names accepted by :func:`threshold_preset` (and ``--thresholds`` on the command line).
@@ -343,6 +348,7 @@ def settings_to_dict(settings: Any) -> dict[str, Any]:
 HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {
     ("rules", "stimulus_radius_mm"): 0.0,
     ("rules", "rate_ramp_fraction"): 0.0,
+    ("rules", "stimulus_average_scope"): "healing_region",
 }
 
 

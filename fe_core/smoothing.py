@@ -20,7 +20,8 @@ __all__ = ["neighbourhood_average_matrix"]
 
 
 def neighbourhood_average_matrix(
-    centroids_mm: NDArray[np.float64], volumes_mm3: NDArray[np.float64], radius_mm: float
+    centroids_mm: NDArray[np.float64], volumes_mm3: NDArray[np.float64], radius_mm: float,
+    groups: NDArray[np.int_] | None = None,
 ) -> sparse.csr_matrix | None:
     """Row-normalised volume weights of the elements within ``radius_mm`` of each element.
 
@@ -32,6 +33,9 @@ def neighbourhood_average_matrix(
         Element volumes (the weights).
     radius_mm : float
         Averaging radius; 0 gives ``None`` (no averaging).
+    groups : ndarray of int, shape (n,), optional
+        If given, an element averages only over the elements of its own group (e.g. its
+        healing-region part: periosteal, gap, endosteal).
 
     Returns
     -------
@@ -49,6 +53,11 @@ def neighbourhood_average_matrix(
         return None
     n = centroids_mm.shape[0]
     pairs = cKDTree(centroids_mm).query_pairs(radius_mm, output_type="ndarray")
+    if groups is not None:
+        groups = np.asarray(groups)
+        if groups.shape != (n,):
+            raise InputError(f"groups must have shape ({n},), got {groups.shape}")
+        pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
     rows = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
     cols = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
     weights = sparse.csr_matrix((volumes_mm3[cols], (rows, cols)), shape=(n, n))

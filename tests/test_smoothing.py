@@ -34,6 +34,23 @@ def test_average_matches_brute_force_and_keeps_constants():
         assert (w @ values)[i] == pytest.approx(expected, rel=1e-12)
 
 
+def test_grouped_average_stays_inside_each_group():
+    rng = np.random.default_rng(4)
+    centroids = rng.uniform(0.0, 3.0, size=(300, 3))
+    volumes = rng.uniform(0.1, 1.0, size=300)
+    groups = rng.integers(0, 3, size=300)
+    values = rng.normal(size=300)
+    w = neighbourhood_average_matrix(centroids, volumes, 0.8, groups=groups)
+    rows, cols = w.nonzero()
+    assert np.all(groups[rows] == groups[cols])
+    for i in (0, 123, 299):
+        near = (np.linalg.norm(centroids - centroids[i], axis=1) <= 0.8) & (groups == groups[i])
+        expected = (volumes[near] * values[near]).sum() / volumes[near].sum()
+        assert (w @ values)[i] == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(Exception, match="groups must have shape"):
+        neighbourhood_average_matrix(centroids, volumes, 0.8, groups=groups[:10])
+
+
 def test_zero_radius_is_no_averaging_and_bad_radius_is_refused():
     centroids = np.zeros((3, 3))
     assert neighbourhood_average_matrix(centroids, np.ones(3), 0.0) is None
