@@ -56,8 +56,7 @@ ThresholdsOpt = Annotated[
     typer.Option(
         "--thresholds",
         help="Tissue-rule preset of the runs: rat (the defaults), paper-rat, sheep or "
-        "rat-graded; "
-        "run keys include it, so presets never mix in a store.",
+        "rat-graded; run keys include it, so presets never mix in a store.",
     ),
 ]
 StoreOpt = Annotated[

@@ -269,13 +269,11 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
 #: round 5, design "e0", chosen at the default mesh with the default load case and tissue
 #: moduli]: −5.5 %, −1.24 %, 23.67 %, 25.26 %, ramp fraction 0.40. Closer to the paper's
 #: calibration outcomes at the default mesh than the defaults, but more mesh-dependent
-#: (docs/HEALING.md), so a preset for studies; every rule field is spelled out.
-GRADED_RAT_THRESHOLDS = RuleSettings(
-    ev_cart_low=-0.055, ev_cart_high=-0.0124, ed_cart_high=0.2367, ed_bone_high=0.2526,
-    ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
-    distortional_definition="octahedral", competition="bone_replaces_cartilage",
-    resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
-    stimulus_average_scope="healing_region", rate_ramp_fraction=0.40,
+#: (docs/HEALING.md), so a preset for studies. Built from the spelled-out paper preset, so a
+#: change of a RuleSettings default cannot move it either.
+GRADED_RAT_THRESHOLDS = dataclasses.replace(
+    PAPER_RAT_THRESHOLDS, ev_cart_low=-0.055, ev_cart_high=-0.0124, ed_cart_high=0.2367,
+    ed_bone_high=0.2526, rate_ramp_fraction=0.40,
 )
 
 #: Names accepted by :func:`threshold_preset` (and ``--thresholds`` on the command line).
