@@ -241,13 +241,16 @@ def test_thresholds_preset_keys_runs_apart(grid_app, tmp_path: Path) -> None:
 
 
 def test_package_store_refuses_other_settings(monkeypatch, capsys, tmp_path: Path) -> None:
+    from ratheal.training_data.store import PACKAGE_STORE
+
     monkeypatch.delenv("RATHEAL_GRID_STORE", raising=False)
-    before = sorted(p.name for p in (Path(app_module.__file__).parents[1]
-                                     / "training_data" / "data").glob("*"))
+
+    def shipped_files() -> list[str]:
+        return sorted(p.name for p in (PACKAGE_STORE / "data").glob("*"))
+
+    before = shipped_files()
     code, _, err = _main(monkeypatch, capsys, "grid", "run", "--design", "validation",
                          "--thresholds", "sheep", "--jobs", "1")
     assert code == 2
     assert err.count("\n") == 1 and "need their own --store" in err
-    after = sorted(p.name for p in (Path(app_module.__file__).parents[1]
-                                    / "training_data" / "data").glob("*"))
-    assert after == before
+    assert shipped_files() == before
