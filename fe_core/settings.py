@@ -132,12 +132,13 @@ class FixatorSettings:
     elements_per_pin: int = 4
     #: Radius around a pin axis in which cortex nodes are rigidly tied to the pin (mm).
     pin_coupling_radius_mm: float = 0.6
-    #: Which node layers a pin ties [assume]. "within_radius": every cortex node layer with
-    #: |z − z_pin| ≤ the radius (one or two layers, depending on the mesh), so the rigid
-    #: length along the bone changes with the resolution — 0 to 1 mm — and with it the bending
-    #: stiffness in the fixator plane by up to 11 % (docs/HEALING.md, "Pin ties"). "nearest_layer":
-    #: only the layer nearest to the pin, at every resolution.
-    pin_tie_layers: Literal["within_radius", "nearest_layer"] = "within_radius"
+    #: Which node layers a pin ties [assume]. "nearest_layer" (default since model version 3):
+    #: only the cortex node layer nearest to the pin, at every resolution. "within_radius"
+    #: (model version 2): every cortex node layer with |z − z_pin| ≤ the radius (one or two
+    #: layers, depending on the mesh), so the rigid length along the bone changes with the
+    #: resolution — 0 to 1 mm — and with it the bending stiffness in the fixator plane by up
+    #: to 11 % (docs/HEALING.md, "Pin ties").
+    pin_tie_layers: Literal["within_radius", "nearest_layer"] = "nearest_layer"
     #: Bounds of the pin offset (free bending length from the attachment node on the cortex
     #: surface to the bar axis) searched for Kax (mm).
     offset_bounds_mm: tuple[float, float] = (2.5, 60.0)
@@ -367,8 +368,10 @@ def settings_to_dict(settings: Any) -> dict[str, Any]:
 
 
 #: Settings added after model version 2, with the value that reproduces the earlier model.
-#: :func:`settings_hash` leaves such a field out while it holds that value, so the run keys of
-#: the shipped dataset stay valid when a neutral field is added (section, field) → value.
+#: :func:`settings_hash` leaves such a field out while it holds that value, so adding such a
+#: field leaves the run keys of stored runs valid (section, field) → value. A field whose
+#: default is not its neutral value (``pin_tie_layers`` since model version 3) enters the hash
+#: of the defaults.
 HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {
     ("rules", "stimulus_radius_mm"): 0.0,
     ("rules", "rate_ramp_fraction"): 0.0,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field, fields
@@ -10,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import InputError, require_positive
+from ratheal.fe_core.provenance import MODEL_VERSION
 from ratheal.fe_core.scenario import VALIDITY_RANGE
 from ratheal.surrogate.artifact import load_model
 from ratheal.surrogate.model import SurrogateModel
@@ -17,10 +19,44 @@ from ratheal.surrogate.transforms import INPUT_NAMES, ifm_mm
 
 __all__ = [
     "Prediction", "predict", "resolve_model", "check_days", "json_ready", "MAX_WARNINGS_LISTED",
+    "stale_model_warning",
 ]
 
 #: Out-of-range scenarios named one by one in the warnings of a vectorised prediction.
 MAX_WARNINGS_LISTED = 5
+
+
+@functools.cache
+def _default_settings_hash() -> str:
+    """Settings hash of the FE defaults (``ModelSettings()``), computed once a process."""
+    from ratheal.fe_core.settings import ModelSettings, settings_hash
+
+    return settings_hash(ModelSettings())
+
+
+def stale_model_warning(surrogate: SurrogateModel) -> str | None:
+    """A notice when ``surrogate`` was trained on FE runs of other settings than the current
+    FE defaults (e.g. an older model version), else None.
+
+    Parameters
+    ----------
+    surrogate : SurrogateModel
+        The model; its ``metadata["training_data"]["provenance"]`` lists the settings hashes
+        and model versions of the runs it was trained on.
+
+    Returns
+    -------
+    str or None
+    """
+    provenance = surrogate.metadata.get("training_data", {}).get("provenance", {})
+    used = [str(h) for h in provenance.get("settings_hash", [])]
+    current = _default_settings_hash()
+    if not used or current in used:
+        return None
+    versions = ", ".join(str(v) for v in provenance.get("model_version", [])) or "unknown"
+    return (f"the surrogate was trained on FE runs of settings {', '.join(used)} (model version "
+            f"{versions}); the FE defaults are now {current} (model version {MODEL_VERSION}): "
+            "its curves are those of the older FE model (docs/DATA.md)")
 
 
 @dataclass
@@ -265,6 +301,9 @@ def predict(
         which = "" if scalar else f" for {int(late.sum())} of {late.size} scenarios"
         warnings.append(f"t_heal lies after the simulated {surrogate.horizon_days:g} days{which}: "
                         "it is an extrapolation of the sigmoid")
+    stale = stale_model_warning(surrogate)
+    if stale is not None:
+        warnings.append(stale)
     ifm = ifm_mm(bw, kax)
 
     def pick(arr: np.ndarray) -> Any:

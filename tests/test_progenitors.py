@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 import pytest
+from settings_versions import V2_SETTINGS_HASH, model_version_2_settings
 
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.errors import InputError, RathealError
@@ -104,7 +105,8 @@ def test_setting_is_hash_neutral_at_zero_and_slows_early_healing() -> None:
     base = ModelSettings(mesh=MeshSettings("coarse"), days=5)
     with_cells = base.replace(rules=dataclasses.replace(
         base.rules, progenitor_diffusion_mm2_per_day=0.05))
-    assert settings_hash(ModelSettings()) == "234b4a2db6ca7936"  # the shipped runs' key
+    # a neutral field keeps the run keys of model version 2
+    assert settings_hash(model_version_2_settings()) == V2_SETTINGS_HASH
     assert settings_hash(with_cells) != settings_hash(base)
     scenario = Scenario(400.0, 102.0, 1.0)
     plain, cells = simulate(scenario, base), simulate(scenario, with_cells)
@@ -165,6 +167,6 @@ def test_bone_diffusion_conserves_bone_and_follows_the_step_solution() -> None:
     assert np.allclose(constant, 0.4)
     with pytest.raises(InputError, match="bone diffusion"):
         BoneDiffusion(nodes, tets, volumes, -1.0)
-    base = ModelSettings()
+    base = model_version_2_settings()
     spread = base.replace(rules=dataclasses.replace(base.rules, bone_diffusion_mm2_per_day=0.1))
-    assert settings_hash(base) == "234b4a2db6ca7936" != settings_hash(spread)
+    assert settings_hash(base) == V2_SETTINGS_HASH != settings_hash(spread)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from settings_versions import V2_SETTINGS_HASH, model_version_2_settings
 
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.rules import (
@@ -364,7 +365,6 @@ def test_paper_rat_preset_keeps_the_paper_values() -> None:
     from ratheal.fe_core.settings import (
         PAPER_RAT_THRESHOLDS,
         MeshSettings,
-        ModelSettings,
         paper_rat_settings,
     )
 
@@ -428,8 +428,8 @@ def test_proportional_rates_hand_values_and_exponential_approach():
     assert np.all(np.diff(history, 2) < 0)        # concave all the way: no saturation day
     with pytest.raises(RathealError, match="rate_scaling"):
         update_concentrations(cb, cc, ev, ed, dataclasses.replace(PAPER, rate_scaling="x"))
-    # "absolute" (the default) is left out of the settings hash: the shipped runs' key holds
-    base = ModelSettings()
-    assert settings_hash(base) == "234b4a2db6ca7936"
+    # "absolute" (the default) is left out of the settings hash: model version 2's key holds
+    base = model_version_2_settings()
+    assert settings_hash(base) == V2_SETTINGS_HASH
     assert settings_hash(base.replace(rules=dataclasses.replace(
         base.rules, rate_scaling="proportional"))) != settings_hash(base)

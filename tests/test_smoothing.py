@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from settings_versions import V2_SETTINGS_HASH, model_version_2_settings
 
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.settings import MeshSettings, ModelSettings, settings_hash
@@ -60,8 +61,8 @@ def test_zero_radius_is_no_averaging_and_bad_radius_is_refused():
 
 
 def test_neutral_radius_keeps_the_run_keys_of_model_version_2():
-    settings = ModelSettings()
-    assert settings_hash(settings) == "234b4a2db6ca7936"  # key of the shipped dataset's runs
+    settings = model_version_2_settings()
+    assert settings_hash(settings) == V2_SETTINGS_HASH  # key of the runs of model version 2
     assert settings_hash(_with_radius(settings, 1.0)) != settings_hash(settings)
 
 

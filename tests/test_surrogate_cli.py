@@ -98,7 +98,9 @@ def test_outside_the_validity_range_warns_and_flags(stem):
     code, out, err, _ = _process("predict", "--bodyweight", "700", "--kax", "5", "--gap", "3",
                                  "--format", "json", "--model", str(stem))
     assert code == 0
-    assert len(err) == 1 and err[0].startswith("warning: ") and "validity range" in err[0]
+    # the second line: the synthetic model's runs are not of the FE defaults
+    assert len(err) == 2 and all(line.startswith("warning: ") for line in err)
+    assert "validity range" in err[0] and "the surrogate was trained on FE runs" in err[1]
     assert json.loads(out)["in_validity_range"] is False
 
 
@@ -114,7 +116,7 @@ def test_predict_table_and_csv(stem):
                                             "--gap", "1", "--days", "0:28:7,56", "--format",
                                             "csv", "--model", str(stem)])
     assert result.exit_code == 0, result.output
-    lines = result.output.strip().splitlines()
+    lines = result.stdout.strip().splitlines()
     assert lines[0].startswith("bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean_percent")
     assert [line.split(",")[3] for line in lines[1:]] == ["0", "7", "14", "21", "28", "56"]
 

@@ -12,6 +12,16 @@ from surrogate_synth import lhs_inputs, trained_synthetic, truth
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.surrogate import FORMAT_VERSION, Prediction, load_model, predict, save_model
 from ratheal.surrogate.artifact import model_paths
+from ratheal.surrogate.prediction import stale_model_warning
+
+#: Start of the notice that a model's training runs are not of the current FE defaults (the
+#: synthetic test models always get it: their runs carry the hash "synthetic-test").
+STALE = "the surrogate was trained on FE runs"
+
+
+def scenario_warnings(prediction: Prediction) -> list[str]:
+    """The warnings about the scenario itself, without the stale-model notice."""
+    return [w for w in prediction.warnings if not w.startswith(STALE)]
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +50,7 @@ def test_scalar_prediction_has_all_fields(model):
     assert p.t_heal_lower_days < p.t_heal_days < p.t_heal_upper_days
     assert p.ifm_mm == pytest.approx(6 * 400 * 9.81e-3 / 50)
     assert p.ifs == pytest.approx(p.ifm_mm / 1.0)
-    assert p.in_validity_range is True and p.warnings == []
+    assert p.in_validity_range is True and scenario_warnings(p) == []
     assert p.fidelity["basis"].startswith("held-out validation design")
     assert set(p.fidelity["loo"]) == {"a", "b", "t0"}
     assert p.simulated_days == 84.0
@@ -61,7 +71,7 @@ def test_vectorised_equals_scalar(model):
                                        atol=1e-9, equal_nan=True)
         assert many.in_validity_range[i] == one.in_validity_range
     assert many.in_validity_range.tolist() == [True] * 7 + [False]
-    assert len(many.warnings) == 1 and "1 of 8 scenarios" in many.warnings[0]
+    assert len(scenario_warnings(many)) == 1 and "1 of 8 scenarios" in many.warnings[0]
 
 
 def test_broadcasting_and_large_batches_are_chunked_consistently(model):
@@ -106,7 +116,7 @@ def test_bad_days_raise_input_error(model, days):
 def test_outside_the_validity_range_answers_with_a_warning_and_a_flag(model):
     p = predict(700, 5, 3.0, model=model)
     assert p.in_validity_range is False
-    assert len(p.warnings) == 1
+    assert len(scenario_warnings(p)) == 1
     for part in ("bodyweight_g=700", "kax_n_per_mm=5", "gap_mm=3", "extrapolation"):
         assert part in p.warnings[0]
     assert np.all(np.isfinite(p.kc_mean))
@@ -209,3 +219,24 @@ def test_missing_model_file(tmp_path):
     with pytest.raises(RathealError, match="no surrogate model") as info:
         load_model(tmp_path / "nothing")
     assert "ratheal train" in str(info.value)
+
+
+def test_a_model_of_other_fe_settings_says_so_and_one_of_the_defaults_does_not(model):
+    import copy
+
+    from ratheal.fe_core.provenance import MODEL_VERSION
+    from ratheal.fe_core.settings import ModelSettings, settings_hash
+
+    p = predict(400, 50, 1.0, model=model)  # synthetic runs: settings "synthetic-test"
+    notice = [w for w in p.warnings if w.startswith(STALE)]
+    assert len(notice) == 1 and "synthetic-test" in notice[0]
+    assert f"model version {MODEL_VERSION}" in notice[0]
+    current = copy.copy(model)
+    current.metadata = copy.deepcopy(model.metadata)
+    current.metadata["training_data"]["provenance"]["settings_hash"] = [
+        "0123456789abcdef", settings_hash(ModelSettings())]
+    assert stale_model_warning(current) is None
+    assert [w for w in predict(400, 50, 1.0, model=current).warnings
+            if w.startswith(STALE)] == []
+    del current.metadata["training_data"]["provenance"]["settings_hash"]
+    assert stale_model_warning(current) is None  # nothing recorded: nothing to compare
