@@ -398,7 +398,7 @@ def pin_axial_positions(settings: FixatorSettings) -> tuple[float, ...]:
     """Pin z positions from ``settings.pin_positions_mm``, mirrored on both fragments.
 
     ``pin_positions_mm`` are distances from the osteotomy centre (z = 0) [assume]; the result
-    is sorted, e.g. ``(−9.5, −5.5, 5.5, 9.5)`` for the defaults.
+    is sorted, e.g. ``(−10, −7, 7, 10)`` for the defaults.
     """
     distances = sorted(require_positive("pin position", p) for p in settings.pin_positions_mm)
     if not distances:
