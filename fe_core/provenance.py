@@ -31,19 +31,38 @@ def package_versions() -> dict[str, str]:
     return found
 
 
+#: Data folders inside the code folders: a grid writing run records there does not make the
+#: code "dirty" (git pathspecs).
+_DATA_PATHS = (":(exclude)training_data/runs", ":(exclude)training_data/data",
+               ":(exclude)surrogate/models")
+
+
 @functools.cache
 def code_revision() -> str:
-    """Git commit of the ratheal source tree ("+dirty" if modified), or $RATHEAL_REVISION,
-    or "unknown" for an installed copy without git metadata."""
+    """Git commit of the ratheal source tree ("+dirty" if its code is modified; new or changed
+    run records, tables and shipped models do not count), or $RATHEAL_REVISION, or "unknown"
+    for an installed copy without git metadata."""
     if os.environ.get("RATHEAL_REVISION"):
         return os.environ["RATHEAL_REVISION"]
     root = Path(__file__).resolve().parents[1]
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                                "fe_core", "training_data", "surrogate", "cli"],
-                               capture_output=True, text=True, timeout=5, check=True).stdout
-        return rev + ("+dirty" if dirty.strip() else "")
+        return rev + ("+dirty" if code_is_modified(root) else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def code_is_modified(root: Path) -> bool:
+    """Whether the git work tree at ``root`` has changes in the code folders (fe_core,
+    training_data, surrogate, cli), leaving out the data folders of ``_DATA_PATHS``.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        If ``root`` is not a git work tree.
+    """
+    changed = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
+                              "fe_core", "training_data", "surrogate", "cli", *_DATA_PATHS],
+                             capture_output=True, text=True, timeout=5, check=True).stdout
+    return bool(changed.strip())
