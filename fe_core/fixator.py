@@ -1,8 +1,8 @@
 """The external fixator on the FE model: pin couplings, frame stiffness, offset tuned to Kax.
 
-Each pin is tied rigidly to the cortex nodes in a cylinder of radius
-``FixatorSettings.pin_coupling_radius_mm`` around its axis (through both cortices, like a
-bicortical pin) [assume]; its reference point is the attachment node on the cortex surface at
+Each pin is tied rigidly to the cortex nodes within ``FixatorSettings.pin_coupling_radius_mm``
+of its axis — by default those of the one node layer nearest to it (``pin_tie_layers``) —
+through both cortices, like a bicortical pin [assume]; its reference point is the attachment node on the cortex surface at
 x = r_out, where the beam frame of :mod:`ratheal.fe_core.beams` starts. The frame, condensed onto
 the four attachment nodes, adds a constant dense 24 × 24 block to the stiffness.
 
