@@ -34,6 +34,8 @@ Usage::
         --seed 7 --bounds stimulus_radius_mm=0.95:1.25 ed_bone_high=0.10:0.20   # refine a box
     python benchmarks/calibration_screen.py --screen round5 --base current --designs 24
                                                         # thresholds + graded rates + moment
+    python benchmarks/calibration_screen.py --screen round6 --base current --designs 16 \
+        --resolution default --seed 6        # healing-region length + εd thresholds + moment
     python benchmarks/calibration_screen.py --screen chosen --base paper --resolution default
     python benchmarks/calibration_screen.py --screen trends --base current
     python benchmarks/calibration_screen.py --screen round2             # softer initial tissue
@@ -240,6 +242,32 @@ def round5_variants(s, designs: int, seed: int,
     return out
 
 
+ROUND6_BOUNDS = {  # [assume] ranges; session 9: under flexible fixation the outer shell of the
+    # periosteal callus at the fracture line ossifies (c_bone 0.94 at r 4–5 mm on day 35, 400 g,
+    # 30 N/mm), and a shorter healing region strains it more (docs/CALIBRATION.md round 6)
+    "healing_semi_axis_base_mm": (2.5, 4.5),
+    "ed_cart_high": (0.25, 0.45),
+    "ed_bone_high": (0.30, 0.50),
+    "moment_x_bw_mm": (25.0, 50.0),
+}
+
+
+def round6_variants(s, designs: int, seed: int,
+                    bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+    """Round 6: the axial semi-axis base of the healing region with the two distortional
+    thresholds and the bending moment normal to the fixator plane (εv thresholds and tissue
+    moduli as the defaults); ``bounds`` overrides ranges of ``ROUND6_BOUNDS``."""
+    out = {}
+    for i, kw in enumerate(_lhs({**ROUND6_BOUNDS, **(bounds or {})}, designs, seed)):
+        semi_axis = round(kw.pop("healing_semi_axis_base_mm"), 2)
+        moment = round(kw.pop("moment_x_bw_mm"), 1)
+        name = (f"R6 {i:02d}: semi-axis {semi_axis:g} mm, εd cart/bone "
+                f"{100 * kw['ed_cart_high']:.1f}/{100 * kw['ed_bone_high']:.1f} %, M {moment:g}")
+        variant = _geo(_load(s, moment_x_bw_mm=moment), healing_semi_axis_base_mm=semi_axis)
+        out[name] = _rules(variant, **kw)
+    return out
+
+
 ROUND2_CONNECTIVE_E = (1.0, 0.1, 0.01)
 ROUND2_MOMENTS = (0.0, 20.0, 40.0)
 ROUND2_IFM_KAX = (10.0, 30.0, 102.0)
@@ -439,7 +467,8 @@ SCREENS: dict[str, Callable] = {}
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--screen", default="drivers", choices=(
-        "drivers", "load", "ifm", "lhs", "round3", "round4", "round5", "chosen", "trends",
+        "drivers", "load", "ifm", "lhs", "round3", "round4", "round5", "round6", "chosen",
+        "trends",
         "custom", "round2", "round2-ifm", "round2-bending"))
     p.add_argument("--base", choices=("paper", "current"), default="paper",
                    help="settings the screen varies: the paper's rat preset or the defaults")
@@ -493,8 +522,9 @@ def main(argv: list[str] | None = None) -> int:
         variants = lhs_variants(base, args.designs, args.seed)
     elif args.screen == "round3":
         variants = round3_variants(base, args.designs, args.seed)
-    elif args.screen in ("round4", "round5"):
-        make = round4_variants if args.screen == "round4" else round5_variants
+    elif args.screen in ("round4", "round5", "round6"):
+        make = {"round4": round4_variants, "round5": round5_variants,
+                "round6": round6_variants}[args.screen]
         variants = make(base, args.designs, args.seed, dict(
             (b.partition("=")[0], tuple(float(v) for v in b.partition("=")[2].split(":")))
             for b in args.bounds))
@@ -511,7 +541,7 @@ def main(argv: list[str] | None = None) -> int:
     pairs = [(variants[n], sc) for n in names for sc in (RIGID, FLEXIBLE)]
     recs = run_all(pairs, args.jobs, args.threads, args.cache)
     grouped = [(recs[2 * i], recs[2 * i + 1]) for i in range(len(names))]
-    if args.screen in ("lhs", "round3", "round4"):
+    if args.screen in ("lhs", "round3", "round4", "round6"):
         order = sorted(range(len(names)), key=lambda i: evaluate(*grouped[i])["score"])
         names = [names[i] for i in order]
         grouped = [grouped[i] for i in order]
