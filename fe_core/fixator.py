@@ -2,8 +2,9 @@
 
 Each pin is tied rigidly to the cortex nodes within ``FixatorSettings.pin_coupling_radius_mm``
 of its axis — by default those of the one node layer nearest to it (``pin_tie_layers``) —
-through both cortices, like a bicortical pin [assume]; its reference point is the attachment node on the cortex surface at
-x = r_out, where the beam frame of :mod:`ratheal.fe_core.beams` starts. The frame, condensed onto
+through both cortices, like a bicortical pin [assume]; its reference point is the attachment
+node on the cortex surface at x = r_out, where the beam frame of :mod:`ratheal.fe_core.beams`
+starts. The frame, condensed onto
 the four attachment nodes, adds a constant dense 24 × 24 block to the stiffness.
 
 The pin offset (free bending length) is solved so that the FE construct — bone fragments plus
