@@ -147,10 +147,10 @@ def _fe_t_heal(days: Any, kc: Any, result: Any) -> tuple[float, str]:
 
 def _warn_if_settings_differ(model: Any) -> None:
     """Warn when the FE settings of --verify differ from those of the training runs."""
-    from ratheal.fe_core.settings import ModelSettings, settings_hash
+    from ratheal.surrogate.prediction import default_settings_hash, training_settings_hashes
 
-    used = model.metadata.get("training_data", {}).get("provenance", {}).get("settings_hash")
-    mine = settings_hash(ModelSettings())
+    used = training_settings_hashes(model)
+    mine = default_settings_hash()
     if used and mine not in used:
         typer.echo(f"warning: --verify runs the FE model with the default settings ({mine}); "
                    f"the training runs used {', '.join(used)}", err=True)

@@ -19,7 +19,7 @@ from ratheal.surrogate.transforms import INPUT_NAMES, ifm_mm
 
 __all__ = [
     "Prediction", "predict", "resolve_model", "check_days", "json_ready", "MAX_WARNINGS_LISTED",
-    "stale_model_warning",
+    "stale_model_warning", "training_settings_hashes", "default_settings_hash",
 ]
 
 #: Out-of-range scenarios named one by one in the warnings of a vectorised prediction.
@@ -27,11 +27,17 @@ MAX_WARNINGS_LISTED = 5
 
 
 @functools.cache
-def _default_settings_hash() -> str:
+def default_settings_hash() -> str:
     """Settings hash of the FE defaults (``ModelSettings()``), computed once a process."""
     from ratheal.fe_core.settings import ModelSettings, settings_hash
 
     return settings_hash(ModelSettings())
+
+
+def training_settings_hashes(surrogate: SurrogateModel) -> list[str]:
+    """FE settings hashes of the runs ``surrogate`` was trained on (empty if not recorded)."""
+    provenance = surrogate.metadata.get("training_data", {}).get("provenance", {})
+    return [str(h) for h in provenance.get("settings_hash", [])]
 
 
 def stale_model_warning(surrogate: SurrogateModel) -> str | None:
@@ -48,11 +54,11 @@ def stale_model_warning(surrogate: SurrogateModel) -> str | None:
     -------
     str or None
     """
-    provenance = surrogate.metadata.get("training_data", {}).get("provenance", {})
-    used = [str(h) for h in provenance.get("settings_hash", [])]
-    current = _default_settings_hash()
+    used = training_settings_hashes(surrogate)
+    current = default_settings_hash()
     if not used or current in used:
         return None
+    provenance = surrogate.metadata["training_data"]["provenance"]
     versions = ", ".join(str(v) for v in provenance.get("model_version", [])) or "unknown"
     return (f"the surrogate was trained on FE runs of settings {', '.join(used)} (model version "
             f"{versions}); the FE defaults are now {current} (model version {MODEL_VERSION}): "
