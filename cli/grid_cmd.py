@@ -244,6 +244,8 @@ def status(
             "design": state.design, "total": state.total, "done": state.done,
             "failed": state.failed, "pending": state.pending, "complete": state.complete,
             "table": str(table), "table_exists": bool(table and table.exists()),
+            "median_run_seconds": state.median_run_seconds,
+            "pending_worker_hours": state.pending_worker_hours,
             "failures": [{"run_key": k, "scenario": sc, "error": e}
                          for k, sc, e in state.failures],
         })
@@ -259,6 +261,12 @@ def status(
         f"{state.pending} pending ({done})"
     )
     typer.echo(f"table: {table}" + ("" if table and table.exists() else " (not written yet)"))
+    if state.pending and state.pending_worker_hours is not None:
+        typer.echo(
+            f"pending work: ~{state.pending_worker_hours:.1f} worker-hours "
+            f"({state.pending} runs × {state.median_run_seconds:.0f} s, the median of the "
+            f"{state.done} finished; divide by --jobs for wall time)"
+        )
     for key, scenario, error in state.failures[:20]:
         inputs = ", ".join(f"{k}={v:g}" for k, v in scenario.items())
         typer.echo(f"failed {key} ({inputs}): {error}")

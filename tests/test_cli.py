@@ -171,6 +171,7 @@ def test_grid_commands(tmp_path):
     status = _json(runner.invoke(APP, ["grid", "status", *common, "--format", "json"]),
                    "grid status")
     assert status["complete"] is True and status["table_exists"] is True
+    assert status["median_run_seconds"] > 0 and status["pending_worker_hours"] == 0.0
     report = _json(runner.invoke(APP, ["grid", "report", *common, "--format", "json"]),
                    "grid report")
     assert report["runs"] == 4 and len(report["rows"]) == 4

@@ -72,6 +72,7 @@ def test_run_status_report_commands(grid_app, tmp_path: Path, monkeypatch) -> No
 
     status = runner.invoke(grid_app, ["grid", "status", *design, *common])
     assert "8 runs: 6 done, 2 failed, 0 pending (incomplete)" in status.output
+    assert "pending work" not in status.output  # nothing pending, no estimate
     assert status.output.count("test double told to fail") == 2
 
     monkeypatch.delenv("RATHEAL_TEST_FAIL_GAP_MM")

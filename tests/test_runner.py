@@ -167,6 +167,23 @@ def test_status_and_tampered_table(tmp_path: Path) -> None:
         load_table(table)
 
 
+def test_status_estimates_the_pending_work_from_the_finished_runs(tmp_path: Path) -> None:
+    sim = SigmoidTestSimulator()
+    assert grid_status(DESIGN, SETTINGS, tmp_path, sim).pending_worker_hours is None
+    _run(tmp_path)
+    store = RunStore(tmp_path)
+    keys = design_keys(DESIGN, SETTINGS, sim)
+    for key, seconds in zip(keys, (100.0, 300.0, 200.0, 400.0, 1.0, 1.0), strict=True):
+        record = store.read(key)
+        record["wall_seconds"] = seconds
+        store.write(record)
+    for key in keys[4:]:
+        store.path(key).unlink()
+    state = grid_status(DESIGN, SETTINGS, tmp_path, sim)
+    assert state.pending == 2 and state.median_run_seconds == pytest.approx(250.0)
+    assert state.pending_worker_hours == pytest.approx(2 * 250.0 / 3600.0)
+
+
 @pytest.mark.slow
 def test_end_to_end_with_the_fe_simulator(tmp_path: Path) -> None:
     """Two scenarios, coarse mesh, four days, through the real ``ratheal.fe_core.simulate``

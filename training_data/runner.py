@@ -12,6 +12,7 @@ rewritten from the stored records (:func:`~ratheal.training_data.store.consolida
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import time
 from collections.abc import Iterator, Sequence
@@ -70,6 +71,9 @@ class GridStatus:
     failures : list of (run_key, scenario dict, error)
     table : Path
         Where the design's table is (or will be) written.
+    median_run_seconds : float or None
+        Median wall time of one run of the design's finished runs (as recorded by the worker
+        that ran it), or None before the first; the basis of :attr:`pending_worker_hours`.
     """
 
     design: str
@@ -79,11 +83,22 @@ class GridStatus:
     pending: int
     failures: list[tuple[str, dict[str, float], str]] = field(default_factory=list)
     table: Path | None = None
+    median_run_seconds: float | None = None
 
     @property
     def complete(self) -> bool:
         """True if every run is stored and finished without error."""
         return self.done == self.total
+
+    @property
+    def pending_worker_hours(self) -> float | None:
+        """Estimated worker time the pending runs need (hours): pending × the median run time
+        of the finished ones. Divide by the number of workers for wall time; runs of one design
+        differ in cost and a run is slower with other work beside it, so it is a planning figure,
+        not a promise. None before the first finished run."""
+        if self.median_run_seconds is None:
+            return None
+        return self.pending * self.median_run_seconds / 3600.0
 
 
 @dataclass(frozen=True)
@@ -149,6 +164,11 @@ def _status(store: RunStore, design: Design, keys: list[str]) -> GridStatus:
         (k, r["scenario"], str(r.get("error"))) for k, r in records.items() if r["status"] != DONE
     ]
     done = sum(1 for r in records.values() if r["status"] == DONE)
+    walls = [
+        float(r["wall_seconds"]) for r in records.values()
+        if r["status"] == DONE and isinstance(r.get("wall_seconds"), (int, float))
+        and math.isfinite(r["wall_seconds"])
+    ]
     return GridStatus(
         design=design.name,
         total=len(keys),
@@ -157,6 +177,7 @@ def _status(store: RunStore, design: Design, keys: list[str]) -> GridStatus:
         pending=len(keys) - len(records),
         failures=failures,
         table=table_path(store.root, design.name),
+        median_run_seconds=float(np.median(walls)) if walls else None,
     )
 
 
