@@ -45,7 +45,8 @@ def curve_differences(old: pd.DataFrame, new: pd.DataFrame) -> pd.DataFrame:
 
 
 def _gaps(frame: pd.DataFrame) -> str:
-    return ", ".join(f"{g:g}" for g in sorted(frame["gap_mm"])) or "none"
+    counts = frame["gap_mm"].value_counts().sort_index()
+    return ", ".join(f"{g:g}" + (f" ×{n}" if n > 1 else "") for g, n in counts.items()) or "none"
 
 
 def main() -> None:
