@@ -46,13 +46,11 @@ def worst_days(frame: pd.DataFrame) -> np.ndarray:
     return np.array(days)
 
 
-def _sigmoid_and_gradient(t: np.ndarray, a: float, b: float, t0: float):
-    """The sigmoid and its derivatives by a, b and t0 at the days ``t``."""
-    z = np.clip(-(t - t0) / b, -700.0, 700.0)
-    e = np.exp(z)
-    value = a / (1.0 + e)
+def _sigmoid_gradient(t: np.ndarray, a: float, b: float, t0: float) -> np.ndarray:
+    """Derivatives of the sigmoid by a, b and t0 at the days ``t`` (one row a day)."""
+    e = np.exp(np.clip(-(t - t0) / b, -700.0, 700.0))
     d_dz = -a * e / (1.0 + e) ** 2
-    return value, np.column_stack([1.0 / (1.0 + e), d_dz * (t - t0) / b**2, d_dz / b])
+    return np.column_stack([1.0 / (1.0 + e), d_dz * (t - t0) / b**2, d_dz / b])
 
 
 def minimax_error(days: np.ndarray, kc: np.ndarray, start: tuple[float, float, float]) -> float:
@@ -68,18 +66,16 @@ def minimax_error(days: np.ndarray, kc: np.ndarray, start: tuple[float, float, f
     first = float(np.max(np.abs(sigmoid(t, *start) - y)))
 
     def upper(x: np.ndarray) -> np.ndarray:  # s - r >= 0
-        return x[3] - (_sigmoid_and_gradient(t, *x[:3])[0] - y)
+        return x[3] - (sigmoid(t, *x[:3]) - y)
 
     def lower(x: np.ndarray) -> np.ndarray:  # s + r >= 0
-        return x[3] + (_sigmoid_and_gradient(t, *x[:3])[0] - y)
+        return x[3] + (sigmoid(t, *x[:3]) - y)
 
     def upper_jac(x: np.ndarray) -> np.ndarray:
-        grad = _sigmoid_and_gradient(t, *x[:3])[1]
-        return np.column_stack([-grad, np.ones(t.size)])
+        return np.column_stack([-_sigmoid_gradient(t, *x[:3]), np.ones(t.size)])
 
     def lower_jac(x: np.ndarray) -> np.ndarray:
-        grad = _sigmoid_and_gradient(t, *x[:3])[1]
-        return np.column_stack([grad, np.ones(t.size)])
+        return np.column_stack([_sigmoid_gradient(t, *x[:3]), np.ones(t.size)])
 
     result = minimize(
         lambda x: x[3], np.array([*start, first]), jac=lambda x: np.array([0.0, 0.0, 0.0, 1.0]),
@@ -113,8 +109,8 @@ def main() -> None:
     frame = frame[frame["status"] == "done"]
     source = args.table if args.design is None else f"design {args.design} (stored runs)"
     days = worst_days(frame)
-    missing = frame["fit_max_error"].to_numpy() >= args.limit
     least = frame["fit_max_error"].to_numpy()
+    missing = least >= args.limit
     print(f"{source}: {len(frame)} runs, {missing.sum()} with a max fit error "
           f">= {args.limit:g} % of intact (least squares: median {np.median(least):.2f} %, "
           f"worst {least.max():.2f} %)")
