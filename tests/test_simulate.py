@@ -106,3 +106,13 @@ def test_cli_outputs_json_csv_vtu_plot_and_warns_outside_range(tmp_path):
     lines = csv_run.stdout.strip().splitlines()
     assert lines[0].startswith("day,kc_percent,kc_x_percent")
     assert len(lines) == 3
+
+
+@pytest.mark.parametrize("kax", [10.0, 30.0, 102.0])
+def test_day0_ifm_is_within_ten_percent_of_six_bw_over_kax(kax):
+    # Must-show 1 of "Healing simulation": the FE day-0 IFM with the healing region's initial
+    # connective tissue (which carries part of the load) against the paper's 6·BW/Kax
+    scenario = Scenario(400.0, kax, 1.0)
+    result = simulate(scenario, ModelSettings(mesh=MeshSettings("coarse"), days=1))
+    assert result.initial_ifm_mm == pytest.approx(scenario.initial_ifm_mm, rel=0.10)
+    assert result.initial_ifm_mm < scenario.initial_ifm_mm  # the tissue shares the load
