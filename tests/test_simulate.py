@@ -108,11 +108,19 @@ def test_cli_outputs_json_csv_vtu_plot_and_warns_outside_range(tmp_path):
     assert len(lines) == 3
 
 
+@pytest.fixture(scope="module")
+def day0_runs(short_run):
+    """Runs of 400 g / 1 mm at the coarse mesh by Kax; 30 N/mm is the module's short run."""
+    one_day = ModelSettings(mesh=MeshSettings("coarse"), days=1)
+    runs = {kax: simulate(Scenario(400.0, kax, 1.0), one_day) for kax in (10.0, 102.0)}
+    return {30.0: short_run, **runs}
+
+
 @pytest.mark.parametrize("kax", [10.0, 30.0, 102.0])
-def test_day0_ifm_is_within_ten_percent_of_six_bw_over_kax(kax):
+def test_day0_ifm_is_within_ten_percent_of_six_bw_over_kax(kax, day0_runs):
     # Must-show 1 of "Healing simulation": the FE day-0 IFM with the healing region's initial
     # connective tissue (which carries part of the load) against the paper's 6·BW/Kax
     scenario = Scenario(400.0, kax, 1.0)
-    result = simulate(scenario, ModelSettings(mesh=MeshSettings("coarse"), days=1))
+    result = day0_runs[kax]
     assert result.initial_ifm_mm == pytest.approx(scenario.initial_ifm_mm, rel=0.10)
     assert result.initial_ifm_mm < scenario.initial_ifm_mm  # the tissue shares the load
