@@ -31,6 +31,8 @@ def package_versions() -> dict[str, str]:
     return found
 
 
+#: What counts as code for the revision: the four packages and the build file (git pathspecs).
+_CODE_PATHS = ("fe_core", "training_data", "surrogate", "cli", "pyproject.toml")
 #: Data folders inside the code folders: a grid writing run records there does not make the
 #: code "dirty" (git pathspecs).
 _DATA_PATHS = (":(exclude)training_data/runs", ":(exclude)training_data/data",
@@ -54,8 +56,9 @@ def code_revision() -> str:
 
 
 def code_is_modified(root: Path) -> bool:
-    """Whether the git work tree at ``root`` has changes in the code folders (fe_core,
-    training_data, surrogate, cli), leaving out the data folders of ``_DATA_PATHS``.
+    """Whether the git work tree at ``root`` has changes in the code (``_CODE_PATHS``: the
+    folders fe_core, training_data, surrogate, cli and pyproject.toml), leaving out the data
+    folders of ``_DATA_PATHS``; documentation and tests do not count.
 
     Raises
     ------
@@ -63,6 +66,6 @@ def code_is_modified(root: Path) -> bool:
         If ``root`` is not a git work tree.
     """
     changed = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                              "fe_core", "training_data", "surrogate", "cli", *_DATA_PATHS],
+                              *_CODE_PATHS, *_DATA_PATHS],
                              capture_output=True, text=True, timeout=5, check=True).stdout
     return bool(changed.strip())

@@ -10,7 +10,6 @@ import hashlib
 import json
 import os
 import platform
-import subprocess
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import RathealError
+from ratheal.fe_core.provenance import code_revision
 from ratheal.surrogate.artifact import FORMAT_VERSION, save_model
 from ratheal.surrogate.band import (
     Z95,
@@ -46,20 +46,6 @@ __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_CO
 TARGET_COVERAGE = 0.95
 #: Principal components of the curve model (0: no curve model, the sigmoid gives the curve).
 CURVE_COMPONENTS = DEFAULT_CURVE_COMPONENTS
-
-
-def code_revision() -> str | None:
-    """``git rev-parse HEAD`` of the source tree (``+dirty`` if tracked files changed), or None."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return rev + ("+dirty" if dirty else "") if rev else None
 
 
 def provenance() -> dict[str, Any]:

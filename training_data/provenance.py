@@ -6,13 +6,11 @@ import functools
 import hashlib
 import importlib
 import json
-import os
 import platform
-import subprocess
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 from typing import Any
 
+from ratheal.fe_core.provenance import code_revision
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash
 
@@ -90,33 +88,6 @@ def model_version() -> str:
         return version("ratheal")
     except PackageNotFoundError:  # pragma: no cover - uninstalled source tree
         return "0+unknown"
-
-
-@functools.cache
-def code_revision() -> str:
-    """Git revision of the ratheal source tree, ``+dirty`` if tracked Python sources or
-    pyproject.toml differ from it; ``$RATHEAL_REVISION`` if set; ``"unknown"`` outside a git
-    checkout.
-
-    Only code counts: the run records and tables a grid writes into ``training_data/`` while it
-    runs must not mark the code that produces them as modified.
-    """
-    if os.environ.get("RATHEAL_REVISION"):
-        return os.environ["RATHEAL_REVISION"]
-    root = Path(__file__).resolve().parent.parent
-
-    def git(*args: str) -> str:
-        out = subprocess.run(
-            ["git", *args], cwd=root, capture_output=True, text=True, timeout=20, check=True
-        )
-        return out.stdout.strip()
-
-    try:
-        head = git("rev-parse", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no", "--", "*.py", "pyproject.toml")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return f"{head}+dirty" if dirty else head
 
 
 @functools.cache
