@@ -39,3 +39,18 @@ def test_run_records_do_not_dirty_the_code_but_a_code_change_does(tmp_path):
     outside.mkdir()
     with pytest.raises(subprocess.CalledProcessError):
         code_is_modified(outside)
+
+
+def test_the_build_file_counts_as_code_but_docs_do_not(tmp_path):
+    for folder in ("fe_core", "docs"):
+        (tmp_path / folder).mkdir()
+    (tmp_path / "fe_core" / "loop.py").write_text("x = 1\n")
+    (tmp_path / "pyproject.toml").write_text("[project]\nname = 'x'\n")
+    (tmp_path / "docs" / "DATA.md").write_text("# data\n")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "add", ".")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "code")
+    (tmp_path / "docs" / "DATA.md").write_text("# data, new figures\n")  # a docs edit
+    assert not code_is_modified(tmp_path)
+    (tmp_path / "pyproject.toml").write_text("[project]\nname = 'x'\nversion = '2'\n")
+    assert code_is_modified(tmp_path)
