@@ -1,4 +1,4 @@
-"""Speed of the surrogate's query path (issue 5, "Must show" 3), medians of one run.
+"""Speed of the surrogate's query path against its targets (docs/SURROGATE.md §8), medians.
 
 Measures
 

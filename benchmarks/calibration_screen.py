@@ -1,11 +1,11 @@
 """Calibration screen of the healing model against the paper's calibration outcomes.
 
-Reproduces the tables of ``docs/CALIBRATION.md``. Each *screen* is a list of named settings
+Reproduces the evidence of ``docs/CALIBRATION.md``. Each *screen* is a list of named settings
 variants; every variant is simulated for the calibration scenarios of the paper (400 g rats,
 1 mm gap; rigid Kax = 102 N/mm and flexible Kax = 30 N/mm) and reported as Kc (% of intact) at
 days 14/21/35/42/56/84, the day Kc first reaches 90 %, the gap tissue at day 35, and a score.
 
-Targets (Wehner et al. 2014, PLoS One 9:e115695; MODEL.md §3 and issue 3):
+Targets (Wehner et al. 2014, PLoS One 9:e115695; docs/CALIBRATION.md §1):
 
 - rigid: bridged, Kc ≥ 80 % at day 35;
 - flexible: 14 % ≤ Kc ≤ 36 % at day 35 (ex vivo 25 ± 11 %), cartilage and connective tissue
@@ -46,7 +46,7 @@ Usage::
     python benchmarks/calibration_screen.py --timing --days 20          # loky 2x1 vs 1x2 threads
 
 ``--base paper`` (default) varies ``paper_rat_settings()``; ``--set section.field=value`` changes
-the base of any screen. docs/CALIBRATION.md lists the exact command of every table.
+the base of any screen. docs/CALIBRATION.md lists the command of every screen.
 """
 
 from __future__ import annotations
@@ -179,8 +179,8 @@ ROUND3_BOUNDS = {  # [assume] ranges; the round-2 closest set (0.01 MPa, 40 BW·
 
 
 def round3_variants(s, designs: int, seed: int) -> dict[str, Any]:
-    """Round 3: Latin hypercube of the four calibrated thresholds together with the bending
-    moment normal to the fixator plane and the initial (connective) tissue modulus."""
+    """Screen ``round3``: Latin hypercube of the four calibrated thresholds together with the
+    bending moment normal to the fixator plane and the initial (connective) tissue modulus."""
     out = {}
     for i, kw in enumerate(_lhs(ROUND3_BOUNDS, designs, seed)):
         moment = round(kw.pop("moment_x_bw_mm"), 1)
@@ -190,7 +190,7 @@ def round3_variants(s, designs: int, seed: int) -> dict[str, Any]:
     return out
 
 
-ROUND4_BOUNDS = {  # [assume] ranges, wider than round 3's: averaging lowers the peak stimuli
+ROUND4_BOUNDS = {  # [assume] ranges, wider than ``round3``'s: averaging lowers the peak stimuli
     "ev_cart_low": (-0.10, -0.035),
     "ev_cart_high": (-0.03, -0.006),
     "ed_cart_high": (0.14, 0.50),
@@ -201,8 +201,8 @@ ROUND4_BOUNDS = {  # [assume] ranges, wider than round 3's: averaging lowers the
 
 def round4_variants(s, designs: int, seed: int,
                     bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
-    """Round 4: the four thresholds together with the stimulus length scale (load and tissue
-    moduli as the defaults of round 3); ``bounds`` overrides ranges of ``ROUND4_BOUNDS``."""
+    """Screen ``round4``: the four thresholds together with the stimulus length scale (load
+    and tissue moduli as the defaults); ``bounds`` overrides ranges of ``ROUND4_BOUNDS``."""
     out = {}
     for i, kw in enumerate(_lhs({**ROUND4_BOUNDS, **(bounds or {})}, designs, seed)):
         kw["stimulus_radius_mm"] = round(kw["stimulus_radius_mm"], 2)
@@ -217,7 +217,7 @@ def round4_variants(s, designs: int, seed: int,
 
 
 ROUND5_BOUNDS = {  # [assume] ranges; graded rates slow formation near the window edges, so
-    # the windows may be wider and the moment smaller than round 3's
+    # the windows may be wider and the moment smaller than ``round3``'s
     "ev_cart_low": (-0.075, -0.04),
     "ev_cart_high": (-0.02, -0.009),
     "ed_cart_high": (0.20, 0.45),
@@ -229,7 +229,7 @@ ROUND5_BOUNDS = {  # [assume] ranges; graded rates slow formation near the windo
 
 def round5_variants(s, designs: int, seed: int,
                     bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
-    """Round 5: the four thresholds, the graded-rate ramp fraction and the bending moment
+    """Screen ``round5``: the four thresholds, the graded-rate ramp fraction and the bending moment
     normal to the fixator plane (tissue moduli as the defaults); ``bounds`` overrides ranges
     of ``ROUND5_BOUNDS``."""
     out = {}
@@ -242,9 +242,9 @@ def round5_variants(s, designs: int, seed: int,
     return out
 
 
-ROUND6_BOUNDS = {  # [assume] ranges; session 9: under flexible fixation the outer shell of the
-    # periosteal callus at the fracture line ossifies (c_bone 0.94 at r 4–5 mm on day 35, 400 g,
-    # 30 N/mm), and a shorter healing region strains it more (docs/CALIBRATION.md round 6)
+ROUND6_BOUNDS = {  # [assume] ranges; under flexible fixation the outer shell of the periosteal
+    # callus at the fracture line ossifies (c_bone 0.94 at r 4–5 mm on day 35, 400 g, 30 N/mm),
+    # and a shorter healing region strains it more (docs/CALIBRATION.md §3)
     "healing_semi_axis_base_mm": (2.5, 4.5),
     "ed_cart_high": (0.25, 0.45),
     "ed_bone_high": (0.30, 0.50),
@@ -254,7 +254,7 @@ ROUND6_BOUNDS = {  # [assume] ranges; session 9: under flexible fixation the out
 
 def round6_variants(s, designs: int, seed: int,
                     bounds: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
-    """Round 6: the axial semi-axis base of the healing region with the two distortional
+    """Screen ``round6``: the axial semi-axis base of the healing region with the two distortional
     thresholds and the bending moment normal to the fixator plane (εv thresholds and tissue
     moduli as the defaults); ``bounds`` overrides ranges of ``ROUND6_BOUNDS``."""
     out = {}
@@ -282,7 +282,7 @@ def _connective(s, e_mpa: float):
 
 
 def round2_variants(s) -> dict[str, Any]:
-    """Round 2: softer initial (connective) tissue, alone and with a bending moment normal
+    """Screen ``round2``: softer initial (connective) tissue, alone and with a bending moment normal
     to the fixator plane (``moment_x``)."""
     out = {}
     for e in ROUND2_CONNECTIVE_E:

@@ -5,7 +5,7 @@ defaults stored so far for a design (built in memory, so it works while a grid i
 with a second table: per scenario (matched on bodyweight, Kax and gap) the largest |ΔKc| over
 the common days, and how many curves agree to within round-off (|ΔKc| ≤ 1e-6 % of intact: the
 daily solves are iterative, so runs on other machines or thread counts differ in the last digits;
-in practice ~1e-9 %). Used to compare two model versions (docs/HEALING.md, "Pin ties").
+in practice ~1e-9 %). Used to compare two model versions (docs/FE_CORE.md §10).
 
 Run: python benchmarks/compare_curves.py [--old training_data/data/validation.parquet]
      [--design validation | --new TABLE.parquet]

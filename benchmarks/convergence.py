@@ -2,7 +2,7 @@
 
 EI and Kc of the intact tube, the woven-bone callus (index 1.5) and the flexible callus
 (index 2, 1 mm gap) at every named resolution. Writes a Markdown table (stdout, and
-``docs/CONVERGENCE.md`` with ``--write``).
+``docs/FE_CORE.md`` §9 with ``--write``).
 
 Run: python benchmarks/convergence.py [--levels coarse default fine finer] [--write]
 """
@@ -23,7 +23,7 @@ MODELS = ("intact", "woven-callus", "flexible-callus")
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--levels", nargs="+", default=["coarse", "default", "fine", "finer"])
-    parser.add_argument("--write", action="store_true", help="write docs/CONVERGENCE.md")
+    parser.add_argument("--write", action="store_true", help="write the table into docs/FE_CORE.md")
     args = parser.parse_args()
     rows = []
     kc = {}
@@ -52,7 +52,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if args.write:
-        path = Path(__file__).resolve().parents[1] / "docs" / "CONVERGENCE.md"
+        path = Path(__file__).resolve().parents[1] / "docs" / "FE_CORE.md"
         text = path.read_text() if path.exists() else ""
         marker = "<!-- table -->"
         if marker in text:

@@ -3,7 +3,7 @@
 Issue "Healing simulation", Must-show 6, asks for at most 40 solve-equivalents (wall time of an
 84-day simulation / one cold solve of the day-0 physiological system). Every day's tissue update
 changes thousands of elements (benchmarks/daily_changes.py) and a factor from an earlier day is
-a poorer preconditioner than a new factorization costs (docs/PERFORMANCE.md), so the loop
+a poorer preconditioner than a new factorization costs (docs/FE_CORE.md §11), so the loop
 factorizes once a day. This script measures, in one run and interleaved so that machine noise
 hits both alike, the cold solve (analysis + factorization + substitution, fresh solver) and the
 numeric re-factorization with the analysis reused, with the default linear solver at one mesh,

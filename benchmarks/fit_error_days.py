@@ -4,7 +4,7 @@ Issue "Training data" asks for sigmoid fits whose max error is below 5 % of inta
 reads a stored table (default: the shipped training set), recomputes every run's fit
 residuals from its stored a, b, t0, and counts, among the runs that miss the limit, the day of
 the largest error — which tells whether the misfit sits at the start, at a kink or at the
-plateau of the curves (docs/DATA.md, "Sigmoid fits").
+plateau of the curves (docs/DATA.md §5–§6).
 
 ``--minimax`` also finds, for every run, the smallest max error that *any* sigmoid within the
 fit's bounds reaches (a Chebyshev fit: minimise s subject to |Kc(t) − sigmoid(t)| ≤ s on every

@@ -1,6 +1,6 @@
 """Is Kc of a *prescribed* callus the same at every mesh resolution? The pins' ties decide.
 
-The bending test keeps the pins' rigid ties to the cortex (docs/ASSUMPTIONS.md, "same couplings
+The bending test keeps the pins' rigid ties to the cortex (docs/MODEL.md §9, "same couplings
 in both"). With ``FixatorSettings.pin_tie_layers = "within_radius"`` a pin ties every cortex
 node layer within its coupling radius — one or two layers depending on the mesh — so the rigid
 length along the bone, and with it the bending stiffness in the fixator plane, changes with

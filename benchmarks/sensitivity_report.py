@@ -1,4 +1,4 @@
-"""The paper's sensitivity study beside ours, at its calibration scenarios (issue 7, Must show 2).
+"""The paper's sensitivity study beside ours, at its calibration scenarios (docs/SURROGATE.md §11).
 
 The paper: gap ± 0.1 mm, fixator offset ± 0.5 mm and bodyweight ± 25 g (SDs) "led to standard
 deviations of up to 14% for the rigid group and up to 20% for the flexible group and a maximum
@@ -6,7 +6,7 @@ range of the callus stiffness of up to 57% (rigid) and up to 77% (flexible) of t
 stiffness" [Wehner et al. 2014, PLoS One 9:e115695, Discussion]. This script runs
 ``ratheal.surrogate.sensitivity.sensitivity`` at the calibration scenarios — 400 g, 1 mm gap,
 Kax 102 N/mm (rigid) and 30 N/mm (flexible) [Kax: paper, Methods; 400 g and 1 mm: the project's
-calibration scenario, issue 3] — with the paper's input SDs and prints both.
+calibration scenario, docs/CALIBRATION.md §1] — with the paper's input SDs and prints both.
 
 It needs a trained surrogate: the shipped one (default) or ``--model PATH``. Without one it
 says so and exits with code 2 (``--synthetic`` trains the SYNTHETIC test model of

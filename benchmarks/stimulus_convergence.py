@@ -1,6 +1,6 @@
 """Do the tissue stimuli themselves converge with the mesh, before any healing feedback?
 
-docs/HEALING.md ("Mesh dependence") finds Kc(t) 7–24 % of intact apart between the default and
+docs/FE_CORE.md §10 finds Kc(t) 7–24 % of intact apart between the default and
 the fine mesh under every rule variant tried. This script separates the two possible causes:
 it solves the physiological load case once, for a *prescribed* tissue state that is the same
 at every resolution (the whole healing region connective tissue, as on day 0, or a uniform

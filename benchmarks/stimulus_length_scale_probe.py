@@ -1,6 +1,6 @@
 """Does a length scale in the tissue rules remove the mesh dependence of the healing simulation?
 
-docs/HEALING.md ("Mesh dependence") traces the 7–12 % differences in Kc(t) between the default
+docs/FE_CORE.md §10 traces the 7–12 % differences in Kc(t) between the default
 and fine meshes to element-wise thresholds without a length scale: a finer mesh resolves higher
 strain peaks, so tissues differentiate elsewhere. ``RuleSettings.stimulus_radius_mm`` gives the
 rules a length scale (each healing element sees the volume-weighted mean of εv and εd over the

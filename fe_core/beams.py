@@ -1,4 +1,4 @@
-"""3D beam elements and the unilateral external-fixator frame (MODEL.md §3).
+"""3D beam elements and the unilateral external-fixator frame (docs/MODEL.md §5).
 
 The paper models "the external fixator and the fixator pins ... with 2-node beam elements with
 six degrees of freedom at each node, allowing the simulation of various fixation stabilities by

@@ -1,4 +1,4 @@
-"""Virtual cantilever bending test (MODEL.md §1) [paper, Eq. 1].
+"""Virtual cantilever bending test (docs/MODEL.md §9) [paper, Eq. 1].
 
 The distal end face is clamped in all DOFs; the proximal end face is rigidly coupled to one
 reference point at its centre whose rotations (and other translations) are free. A transverse

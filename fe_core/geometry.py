@@ -21,7 +21,7 @@ __all__ = [
     "MATERIAL_MODELS",
 ]
 
-#: Names of the material-verification models of MODEL.md §1.
+#: Names of the material-verification models of docs/MODEL.md §2.
 MATERIAL_MODELS = ("intact", "woven-callus", "flexible-callus")
 
 
@@ -130,7 +130,7 @@ class OsteotomyGeometry:
 
 
 def intact_geometry(settings: GeometrySettings | None = None) -> OsteotomyGeometry:
-    """Model 1 of MODEL.md §1: the intact cortical tube, l = 24 mm, Ø 2/4 mm [paper]."""
+    """Model 1 of docs/MODEL.md §2: the intact cortical tube, l = 24 mm, Ø 2/4 mm [paper]."""
     s = settings or GeometrySettings()
     return OsteotomyGeometry(s.length_mm, s.cortex_inner_radius_mm, s.cortex_outer_radius_mm)
 
@@ -138,7 +138,7 @@ def intact_geometry(settings: GeometrySettings | None = None) -> OsteotomyGeomet
 def callus_geometry(
     callus_index: float, gap_mm: float = 1.0, settings: GeometrySettings | None = None
 ) -> OsteotomyGeometry:
-    """Models 2 and 3 of MODEL.md §1: osteotomy with an ellipsoidal callus.
+    """Models 2 and 3 of docs/MODEL.md §2: osteotomy with an ellipsoidal callus.
 
     The callus outline (an ellipsoid of revolution with axial semi-axis
     ``settings.callus_semi_axis_mm``) is [assume]; the paper only gives the callus index.
@@ -157,7 +157,7 @@ def callus_geometry(
 
 
 def healing_geometry(gap_mm: float, settings: GeometrySettings | None = None) -> OsteotomyGeometry:
-    """Healing model of MODEL.md §3: ellipsoidal healing region, outer Ø 10 mm [paper].
+    """Healing model of docs/MODEL.md §2: ellipsoidal healing region, outer Ø 10 mm [paper].
 
     Axial semi-axis = ``healing_semi_axis_base_mm`` + gap/2 [assume].
     """

@@ -1,4 +1,4 @@
-"""The daily healing loop (MODEL.md §3), exported as ``ratheal.fe_core.simulate``.
+"""The daily healing loop (docs/MODEL.md §8), exported as ``ratheal.fe_core.simulate``.
 
 Every day: solve the physiological load case with the fixator; compute the stimuli εv, εd in
 every healing-region element; update the bone and cartilage concentrations (7 % a day); update

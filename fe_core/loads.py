@@ -1,4 +1,4 @@
-"""Physiological load case (MODEL.md §3) as a reduced load vector."""
+"""Physiological load case (docs/MODEL.md §6) as a reduced load vector."""
 
 from __future__ import annotations
 

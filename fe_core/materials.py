@@ -1,4 +1,5 @@
-"""Tissue table and mixture rules (MODEL.md §2): per-element Young's modulus and Poisson's ratio.
+"""Tissue table and mixture rules (docs/MODEL.md §4): per-element Young's modulus and Poisson's
+ratio.
 
 E = E_conn·c_conn³ + E_cart·c_cart³ + E_bone·c_bone³ [lit: Simon et al. 2011, cubic rule] or the
 linear rule Σ E_i·c_i [assume]; ν = Σ ν_i·c_i [lit]; c_conn = 1 − c_bone − c_cart.

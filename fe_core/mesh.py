@@ -111,7 +111,7 @@ class MeshLayout:
         return replace(self, **counts)
 
 
-#: Named resolution levels; the convergence study (docs/CONVERGENCE.md) chose "default".
+#: Named resolution levels; the convergence study (docs/FE_CORE.md §9) chose "default".
 RESOLUTIONS: dict[str, MeshLayout] = {
     "coarse": MeshLayout(16, 1, 2, 1, 1, 4, 1, 2, 4),
     "default": MeshLayout(16, 1, 3, 1, 2, 5, 1, 3, 6),

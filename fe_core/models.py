@@ -1,4 +1,4 @@
-"""The three material-verification models of MODEL.md §1 and their bending test."""
+"""The three material-verification models of docs/MODEL.md §2 and their bending test."""
 
 from __future__ import annotations
 

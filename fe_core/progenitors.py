@@ -12,7 +12,7 @@ corner nodes of the mesh and one implicit-Euler step a day (lumped mass). The fo
 of bone and cartilage are multiplied by each element's mean m; resorption is not.
 
 Unlike a threshold acting on each element, the diffusion has a physical length √(D t) that a
-finer mesh resolves better instead of differently (docs/HEALING.md, "Mesh dependence").
+finer mesh resolves better instead of differently (docs/FE_CORE.md §10).
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ __all__ = ["package_versions", "code_revision", "MODEL_VERSION"]
 
 #: Version of the healing model's numerics; part of every run key. Bump it whenever a change
 #: alters simulated curves, so that stored runs are not mistaken for current ones.
-#: 2: calibrated defaults (docs/CALIBRATION.md round 3), Schur solves; 3: one tied node layer
-#: per pin (``FixatorSettings.pin_tie_layers = "nearest_layer"``, docs/HEALING.md "Pin ties").
+#: 2: calibrated defaults (docs/CALIBRATION.md), Schur solves; 3: one tied node layer per pin
+#: (``FixatorSettings.pin_tie_layers = "nearest_layer"``, docs/FE_CORE.md §10).
 MODEL_VERSION = "3"
 
 _PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "pandas")

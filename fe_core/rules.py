@@ -1,4 +1,4 @@
-"""Mechanical stimuli and the daily tissue update of the healing region (MODEL.md §3).
+"""Mechanical stimuli and the daily tissue update of the healing region (docs/MODEL.md §7).
 
 Everything here is vectorised over elements: inputs are arrays with one entry (or one 3×3
 tensor) per healing-region element, and no function loops over elements in Python.
@@ -12,8 +12,8 @@ Conventions
 - **Strains are fractions** (0.01 = 1 % = 10,000 µε). Negative volumetric strain is compression.
 - **Principal strains** are sorted in descending order, ε1 ≥ ε2 ≥ ε3.
 
-Stimuli [lit: Simon 2011, Steiner 2013; definitions [assume], MODEL.md §3]
----------------------------------------------------------------------------
+Stimuli [lit: Simon 2011, Steiner 2013; definitions [assume], docs/MODEL.md §7]
+--------------------------------------------------------------------------------
 With ``S = (ε1−ε2)² + (ε2−ε3)² + (ε3−ε1)²``:
 
 - volumetric strain εv: ``"trace"`` ε1+ε2+ε3 (default) or ``"mean"`` (ε1+ε2+ε3)/3;
@@ -173,7 +173,7 @@ def volumetric_strain(
     strain : array_like, shape (..., 3, 3)
         Strain tensors (tensor shear).
     definition : {"trace", "mean"}
-        ``"trace"``: ε1+ε2+ε3 (default, MODEL.md §3 [assume]); ``"mean"``: (ε1+ε2+ε3)/3.
+        ``"trace"``: ε1+ε2+ε3 (default, docs/MODEL.md §7 [assume]); ``"mean"``: (ε1+ε2+ε3)/3.
 
     Returns
     -------
@@ -193,7 +193,7 @@ def distortional_strain(
     strain : array_like, shape (..., 3, 3)
         Strain tensors (tensor shear).
     definition : {"octahedral", "von_mises"}
-        ``"octahedral"``: (2/3)·√S (default, MODEL.md §3 [assume]); ``"von_mises"``: √(S/2),
+        ``"octahedral"``: (2/3)·√S (default, docs/MODEL.md §7 [assume]); ``"von_mises"``: √(S/2),
         with S = Σ_{i<j}(εi−εj)². For uniaxial strain (a, 0, 0) they give 0.9428·a and a; for
         pure shear with engineering shear γ they give 0.8165·γ and 0.8660·γ.
 
@@ -249,7 +249,7 @@ def stimuli(
 def formation_masks(
     ev: ArrayLike, ed: ArrayLike, rules: RuleSettings | None = None
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Where cartilage and where bone may form (MODEL.md §3, Fig. 2 of the paper).
+    """Where cartilage and where bone may form (docs/MODEL.md §7, Fig. 2 of the paper).
 
     Parameters
     ----------
@@ -326,7 +326,7 @@ def graded_window_depth(
     """Signed, ramp-normalised depth of (εv, εd) in the cartilage and the bone window.
 
     Used by :func:`update_concentrations` when ``rules.rate_ramp_fraction`` f > 0 [assume,
-    docs/ASSUMPTIONS.md "Graded rates"]. For each window the depth is the smaller of the two
+    docs/MODEL.md §7]. For each window the depth is the smaller of the two
     stimuli's interval depths, each edge's distance divided by its ramp: f × half the window's
     εv width for the εv edges, f × the edge value for the upper εd edges, f × ed_bone_low for
     the lower εd edge of bone (the cartilage window's lower εd edge is 0, which εd ≥ 0 never

@@ -5,7 +5,7 @@ Each field carries its source tag, as in ``docs/MODEL.md``:
 - ``[paper]`` Wehner, Steiner, Ignatius & Claes, PLoS One 9:e115695 (2014);
 - ``[lit]`` an earlier paper of the same model family (Simon et al. 2011, CMBBE 14:79;
   Steiner et al. 2013, J R Soc Interface 10:20130389; Claes & Heigele 1999, J Biomech 32:255);
-- ``[assume]`` a project choice that fills a gap; documented in ``docs/ASSUMPTIONS.md``.
+- ``[assume]`` a project choice that fills a gap; documented in ``docs/MODEL.md``.
 
 All settings are frozen dataclasses, so a settings object can be hashed into a run key
 (:func:`settings_hash`) and stored with every result. Units: mm, N, MPa, days.
@@ -42,7 +42,7 @@ __all__ = [
     "bodyweight_newton",
 ]
 
-#: Standard gravity used to turn grams into newtons (MODEL.md, "Units").
+#: Standard gravity used to turn grams into newtons (docs/MODEL.md §1).
 GRAVITY_M_PER_S2 = 9.81
 
 
@@ -61,22 +61,23 @@ class TissueProperties:
 
 @dataclass(frozen=True)
 class MaterialSettings:
-    """Tissue table and mixture rules (MODEL.md §2)."""
+    """Tissue table and mixture rules (docs/MODEL.md §4)."""
 
     #: E = 15,750 MPa [paper]; ν = 0.30 [assume] (EI moves < 0.6 % for ν in 0.25–0.36).
     cortical: TissueProperties = TissueProperties(15_750.0, 0.30)
     #: E = 1,000 MPa [paper]; ν = 0.30 [assume].
     woven_bone: TissueProperties = TissueProperties(1_000.0, 0.30)
-    #: E = 5 MPa [paper]; ν = 0.49 [assume] (Simon 2011 [lit] used 0.45; see docs/ASSUMPTIONS.md).
+    #: E = 5 MPa [paper]; ν = 0.49 [assume] (Simon 2011 [lit] used 0.45; docs/MODEL.md §4).
     cartilage: TissueProperties = TissueProperties(5.0, 0.49)
     #: E = 1 MPa [paper]; ν = 0.30 [lit: Simon 2011]. Used by the material models of the
     #: bending test (the paper's fit of model 3).
     connective: TissueProperties = TissueProperties(1.0, 0.30)
     #: Connective tissue of the healing simulation (the initial healing-region tissue and the
-    #: connective share of every mixture): E = 0.0358 MPa [assume: calibrated, docs/CALIBRATION.md
-    #: rounds 2–3], ν = 0.30 [lit]. With 1 MPa the Ø 10 mm healing region carries 19–70 % of the
-    #: axial load at day 0 (the paper's IFM = 6·BW/Kax is missed by up to 70 %); the paper's
-    #: model-3 fit cannot tell 0.01 from 1 MPa (Kc 24.0 vs 25.0 %). None: use ``connective``.
+    #: connective share of every mixture): E = 0.0358 MPa [assume: calibrated with the thresholds
+    #: and the moment, docs/CALIBRATION.md §1], ν = 0.30 [lit]. With 1 MPa the Ø 10 mm healing
+    #: region carries 19–70 % of the axial load at day 0 (the paper's IFM = 6·BW/Kax is missed
+    #: by up to 70 %); the paper's model-3 fit cannot tell 0.01 from 1 MPa (Kc 24.0 vs 25.0 %).
+    #: None: use ``connective``.
     healing_connective: TissueProperties | None = TissueProperties(0.0358, 0.30)
     #: Mixture rule for E: "cubic" Σ E_i c_i³ [lit: Simon 2011] or "linear" Σ E_i c_i [assume].
     modulus_rule: Literal["cubic", "linear"] = "cubic"
@@ -84,7 +85,7 @@ class MaterialSettings:
 
 @dataclass(frozen=True)
 class GeometrySettings:
-    """Osteotomy and healing-region geometry (MODEL.md §1, §3)."""
+    """Osteotomy and healing-region geometry (docs/MODEL.md §2)."""
 
     #: Cortical tube inner/outer radius: Ø 2 / 4 mm [paper].
     cortex_inner_radius_mm: float = 1.0
@@ -112,7 +113,7 @@ class MeshSettings:
 
 @dataclass(frozen=True)
 class FixatorSettings:
-    """Unilateral external fixator made of beam elements (MODEL.md §3; geometry [assume]).
+    """Unilateral external fixator made of beam elements (docs/MODEL.md §5; geometry [assume]).
 
     Defaults follow the RatExFix family of rat femur fixators in spirit: four pins, two per
     fragment, in one plane, and a rectangular connecting bar. All numbers are [assume].
@@ -137,7 +138,7 @@ class FixatorSettings:
     #: (model version 2): every cortex node layer with |z − z_pin| ≤ the radius (one or two
     #: layers, depending on the mesh), so the rigid length along the bone changes with the
     #: resolution — 0 to 1 mm — and with it the bending stiffness in the fixator plane by up
-    #: to 11 % (docs/HEALING.md, "Pin ties").
+    #: to 11 % (docs/FE_CORE.md §10).
     pin_tie_layers: Literal["within_radius", "nearest_layer"] = "nearest_layer"
     #: Bounds of the pin offset (free bending length from the attachment node on the cortex
     #: surface to the bar axis) searched for Kax (mm).
@@ -159,7 +160,7 @@ class FixatorSettings:
 
 @dataclass(frozen=True)
 class LoadSettings:
-    """Physiological load case in multiples of bodyweight (MODEL.md §3).
+    """Physiological load case in multiples of bodyweight (docs/MODEL.md §6).
 
     Axial compression 6 × BW [paper: Wehner 2010]; the other components are [assume] zero
     because the source table is not available to us. Forces in BW, moments in BW·mm.
@@ -169,7 +170,7 @@ class LoadSettings:
     shear_x_bw: float = 0.0
     shear_y_bw: float = 0.0
     #: Bending moment about x (bending in the y–z plane, normal to the fixator's x–z plane),
-    #: 36.5 BW·mm [assume: calibrated with the thresholds, docs/CALIBRATION.md round 3; the
+    #: 36.5 BW·mm [assume: calibrated with the thresholds, docs/CALIBRATION.md §1; the
     #: source, Wehner et al. 2010, was not available]. Without it healed bone is below
     #: εd,bone,low = 1000 µε and the callus is resorbed back to ~72 % of intact.
     moment_x_bw_mm: float = 36.5
@@ -179,12 +180,14 @@ class LoadSettings:
 
 @dataclass(frozen=True)
 class RuleSettings:
-    """Mechanoregulatory tissue-differentiation rules (MODEL.md §3). Strains are fractions."""
+    """Mechanoregulatory tissue-differentiation rules (docs/MODEL.md §7). Strains are fractions."""
 
-    # The four calibrated thresholds [assume: ratheal's own calibration, docs/CALIBRATION.md
-    # round 3, design "R3 12" of a 32-design Latin hypercube around the paper's values]. The
-    # paper's rat values (−5.3 %, −1.2 %, 23 %, 29 % [paper]) do not reproduce the paper's
-    # outcomes with our other assumptions; they are kept as PAPER_RAT_THRESHOLDS.
+    # The four calibrated thresholds [assume: ratheal's own calibration, docs/CALIBRATION.md §1:
+    # of a 32-design Latin hypercube around the paper's values, sampled together with the moment
+    # and the healing connective tissue, the design that passes four of the five calibration
+    # checks with every trend the paper's way]. The paper's rat values (−5.3 %, −1.2 %, 23 %,
+    # 29 % [paper]) do not reproduce the paper's outcomes with our other assumptions; they are
+    # kept as PAPER_RAT_THRESHOLDS.
     ev_cart_low: float = -0.0589
     ev_cart_high: float = -0.0131
     ed_cart_high: float = 0.3519
@@ -222,7 +225,7 @@ class RuleSettings:
     #: strain]. With a radius R > 0 the rules see, in every healing-region element, the
     #: volume-weighted mean of εv and εd over the healing-region elements whose centroids lie
     #: within R of its centroid (``fe_core.smoothing``). Element-wise rules have no length
-    #: scale, so their outcome depends on the mesh (docs/HEALING.md, "Mesh dependence");
+    #: scale, so their outcome depends on the mesh (docs/FE_CORE.md §10);
     #: 0 = the paper's element-wise rules.
     stimulus_radius_mm: float = 0.0
     #: Which elements the stimulus average of ``stimulus_radius_mm`` takes in [assume]:
@@ -238,7 +241,7 @@ class RuleSettings:
     #: ed_bone_low). Formation thus falls continuously to 0 at the edges and resorption rises
     #: continuously outside them, like the fuzzy-logic rules of the same model family (Simon
     #: et al. 2011, CMBBE 14:79). 0 = the paper's all-or-nothing rule
-    #: (``rules.graded_window_depth``; docs/rules_and_fixator.md).
+    #: (``rules.graded_window_depth``; docs/MODEL.md §7).
     rate_ramp_fraction: float = 0.0
     #: Progenitor-cell diffusion coefficient D, mm²/day [assume; the paper's rules act on each
     #: element's own strain at once]. With D > 0 the formation rates of bone and cartilage are
@@ -271,7 +274,7 @@ class RuleSettings:
         return -self.ev_cart_high
 
 
-#: The default rat thresholds: ratheal's calibration (docs/CALIBRATION.md round 3).
+#: The default rat thresholds: ratheal's calibration (docs/CALIBRATION.md §1).
 RAT_THRESHOLDS = RuleSettings()
 #: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
 SHEEP_THRESHOLDS = RuleSettings(
@@ -292,11 +295,11 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
 )
 
 
-#: Graded rates with their own thresholds [assume: ratheal's calibration, docs/CALIBRATION.md
-#: round 5, design "e0", chosen at the default mesh with the default load case and tissue
+#: Graded rates with their own thresholds [assume: ratheal's calibration of graded rates,
+#: docs/CALIBRATION.md §4, chosen at the default mesh with the default load case and tissue
 #: moduli]: −5.5 %, −1.24 %, 23.67 %, 25.26 %, ramp fraction 0.40. Closer to the paper's
 #: calibration outcomes at the default mesh than the defaults, but more mesh-dependent
-#: (docs/HEALING.md), so a preset for studies. Built from the spelled-out paper preset, so a
+#: (docs/FE_CORE.md §10), so a preset for studies. Built from the spelled-out paper preset, so a
 #: change of a RuleSettings default cannot move it either.
 GRADED_RAT_THRESHOLDS = dataclasses.replace(
     PAPER_RAT_THRESHOLDS, ev_cart_low=-0.055, ev_cart_high=-0.0124, ed_cart_high=0.2367,
@@ -337,7 +340,7 @@ class NumericsSettings:
     #: right-hand side and CG iteration) have accumulated since the last one; 0 renews it
     #: every day. Tissue moduli change by up to ~3x a day (cubic rule, 7 %/day), so a day-old
     #: factor needs ~15 CG iterations; measured, a fresh factor every day is as fast and
-    #: exact (docs/PERFORMANCE.md).
+    #: exact (docs/FE_CORE.md §11).
     refactor_after_applications: int = 0
     #: Give up CG (and re-factorize) after this many iterations.
     max_iterations: int = 60

@@ -4,7 +4,7 @@
 scale: each healing-region element sees the volume-weighted mean of εv and εd over the
 healing-region elements whose centroids lie within the radius of its own. Without it the
 outcome depends on the element size, because a finer mesh resolves higher strain peaks at the
-cortex corners and the fracture line (docs/HEALING.md, "Mesh dependence").
+cortex corners and the fracture line (docs/FE_CORE.md §10).
 """
 
 from __future__ import annotations

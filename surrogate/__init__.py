@@ -14,7 +14,7 @@ metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training`
 ``model_store`` (retrained models, the ``current`` pointer, history: :class:`ModelStore`),
 ``active`` (active learning), ``retrain`` (the nightly job:
 ``ratheal.surrogate.retrain.retrain``).
-See ``docs/SURROGATE.md`` and ``docs/RETRAIN.md``.
+See ``docs/SURROGATE.md`` and ``docs/CLI.md`` (retraining and the model store).
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ the variations of the ex vivo measured callus stiffness into account" together w
 simulations' own uncertainty from experimental scatter, ±14 % of intact (the dashed lines of
 Fig. 5) [paper: Wehner et al. 2014, PLoS One 9:e115695, Results and Discussion].
 :func:`compare_studies` does the same through the surrogate; the verdict rule is defined in
-:func:`verdict` and docs/ANALYSIS.md §2.
+:func:`verdict` and docs/SURROGATE.md §11.
 
 Studies file (CSV): ``study, bodyweight_g, kax_n_per_mm, gap_mm, day`` and per row either
 ``kc_mean`` + ``kc_sd`` or ``kc_median`` + ``kc_q1`` + ``kc_q3`` (% of intact); optional

@@ -40,7 +40,7 @@ __all__ = ["CurveBasis", "DEFAULT_CURVE_COMPONENTS"]
 
 #: Principal components of the curve model [assume: surrogate]. Five hold > 99.9 % of the
 #: variance of the FE training curves; by leave-one-out 3 / 5 / 8 components give a median max
-#: curve error of 6.93 / 6.32 / 6.20 % of intact (the 168-run model, docs/SURROGATE.md §10c).
+#: curve error of 6.93 / 6.32 / 6.20 % of intact on a 168-run training set (docs/SURROGATE.md §4b).
 DEFAULT_CURVE_COMPONENTS = 5
 
 

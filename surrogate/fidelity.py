@@ -13,7 +13,7 @@ Definitions (per scenario, on the FE curve's own days):
 Summary over scenarios: median and 90th percentile of ``max_abs_error_percent``, median of
 |``t_heal_error_days``| (over scenarios where both heal), number of heal mismatches, pooled band
 coverage (all FE points of all scenarios), and the share of FE t_heal values inside the
-predicted t_heal interval. :data:`TARGETS` are the acceptance figures of issue 5.
+predicted t_heal interval. :data:`TARGETS` are the acceptance figures (docs/SURROGATE.md §5).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ __all__ = [
     "loo_metrics",
 ]
 
-#: Acceptance figures on the held-out validation design (issue 5, "Must show" 1).
+#: Acceptance figures on the held-out validation design (docs/SURROGATE.md §5).
 TARGETS = {
     "median_max_abs_error_percent": 4.0,
     "p90_max_abs_error_percent": 8.0,

@@ -12,7 +12,7 @@ per-day statistics of the predicted Kc (the surrogate's mean curve of each sampl
 
 The spread reported is that of the *model's* answer to scattered inputs; the surrogate's own
 95 % band (its uncertainty about the FE model) is reported beside it for the nominal scenario,
-not mixed in. See docs/ANALYSIS.md §1.
+not mixed in. See docs/SURROGATE.md §11.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The healing sigmoid Kc(t) = a / (1 + exp(−(t − t0)/b)) and its derived quantities (numpy only).
 
-MODEL.md §4: a in % of intact, t0 and b in days; time to heal t_H is the day on which Kc reaches
-90 % of intact, t_H = t0 − b·ln(a/90 − 1) for a > 90.
+docs/MODEL.md §10: a in % of intact, t0 and b in days; time to heal t_H is the day on which Kc
+reaches 90 % of intact, t_H = t0 − b·ln(a/90 − 1) for a > 90.
 """
 
 from __future__ import annotations

@@ -279,7 +279,7 @@ def test_calibrate_bad_targets_row_is_one_error_line_and_exit_code_2(tmp_path):
 
 #: Ranges of the recovery test: εv,cart,high over [−1.8, −0.6] % (contains the paper's −1.2 % and
 #: the sheep −0.85 %); the three others ±20 % around the truth. On a 6-day horizon only
-#: εv,cart,high moves Kc (docs/CALIBRATE.md §4): it is the one asserted.
+#: εv,cart,high moves Kc (docs/CALIBRATION.md §8): it is the one asserted.
 RECOVERY_RANGES = {
     "ev_cart_low": (-0.0636, -0.0424),
     "ev_cart_high": (-0.018, -0.006),
@@ -296,7 +296,7 @@ def test_calibration_recovers_known_thresholds_with_the_fe_model(tmp_path):
     truth, is one of the two designs bracketing it, and the score grows with the distance on
     both sides (the identification is sharp: the FE model is deterministic)."""
     # pinned to the project's original reading of every rule, load and geometry setting, so a
-    # recalibration of the defaults does not move the test (docs/CALIBRATE.md §4)
+    # recalibration of the defaults does not move the test (docs/CALIBRATION.md §8)
     settings = paper_rat_settings(ModelSettings(mesh=MeshSettings("coarse"), days=6))
     targets = simulated_targets(PAPER_VALUES, [RIGID, FLEXIBLE], [2, 4, 6], settings,
                                 jobs=2)

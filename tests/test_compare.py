@@ -56,7 +56,7 @@ def _study(center=50.0, low=40.0, high=60.0, statistic="mean_sd") -> StudyResult
 def test_the_shipped_example_holds_only_values_stated_in_the_seed():
     studies = read_studies(EXAMPLE)
     assert [(s.day, s.center, s.spread) for s in studies] == [
-        (35, 25, 11), (42, 50, 18), (42, 50, 18), (42, 25, 9)]  # [paper], see docs/ANALYSIS.md
+        (35, 25, 11), (42, 50, 18), (42, 50, 18), (42, 25, 9)]  # [paper], see docs/SURROGATE.md §11
     assert [s.kc_sim_paper for s in studies] == [None, 95, 52, 107]
     assert [s.bodyweight_g for s in studies[1:3]] == [400, 450]  # Mark & Rydevik: 400 and 450 g
     for s in studies:  # every parameter not in the seed is marked as a placeholder

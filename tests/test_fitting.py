@@ -1,4 +1,4 @@
-"""Sigmoid fits of Kc(t) curves and the time to heal (MODEL.md §4)."""
+"""Sigmoid fits of Kc(t) curves and the time to heal (docs/MODEL.md §10)."""
 
 from __future__ import annotations
 

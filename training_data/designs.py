@@ -58,22 +58,22 @@ DESIGN_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm")
 DESIGNS_DIR = Path(__file__).resolve().parent / "designs"
 #: Names accepted by :func:`resolve_design` besides a path.
 NAMED_DESIGNS = ("train", "validation", "active")
-#: Keys of a retrain plan copied into ``active.plans.json`` (docs/RETRAIN.md §2).
+#: Keys of a retrain plan copied into ``active.plans.json`` (docs/CLI.md §6).
 _PLAN_PROVENANCE_KEYS = ("id", "created_utc", "based_on", "size", "settings_hash", "simulator",
                          "status")
 
-#: Training-grid levels. BW: every 100 g over 250–550 g [paper range], plus 400 and 500 g
-#: (added in model-version-2 data, session 4): between 350 and 550 g the FE response changes
-#: from healing to stalled unions and back within one 100 g step (docs/DATA.md §6), and the
-#: surrogate's worst validation errors sat there (the session-4 model, docs/SURROGATE.md §10c).
+#: Training-grid levels. BW: every 100 g over 250–550 g [paper range], plus 400 and 500 g:
+#: between 350 and 550 g the FE response changes from healing to stalled unions and back
+#: within one 100 g step (docs/DATA.md §6), and a surrogate trained on the coarser grid had its
+#: worst validation errors there.
 TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 400.0, 450.0, 500.0, 550.0)
 #: Kax: 7 log-spaced levels from 10 to 119 N/mm (ratio ≈ 1.51), rounded to 0.01 N/mm.
 TRAIN_KAX_LEVELS = 7
-#: Kax refinement (session 5): the geometric midpoints of the lowest 5 of those 6 intervals,
+#: Kax refinement: the geometric midpoints of the lowest 5 of those 6 intervals,
 #: 10–78.76 N/mm (12.29, 18.57, 28.06, 42.4, 64.07 N/mm), so the grid has 12 Kax levels with
 #: ratio ≈ 1.23 up to 78.76 N/mm. There the FE response bends and switches between union and
-#: stalled callus, and every validation run with a surrogate error above 9 % of intact lies
-#: there (Kax 11.8–54.7 N/mm; the session-4 model, docs/SURROGATE.md §10c).
+#: stalled callus, and every validation run with a surrogate error above 9 % of intact lay
+#: there for a surrogate trained on the coarser grid (Kax 11.8–54.7 N/mm).
 TRAIN_KAX_REFINED_INTERVALS = 5
 #: Gap: 0.5–2 mm in 0.5 mm steps (1 and 2 mm are the gaps of the paper's Fig. 6).
 TRAIN_GAPS_MM = (0.5, 1.0, 1.5, 2.0)

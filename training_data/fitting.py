@@ -1,4 +1,4 @@
-"""Sigmoid fits of simulated callus-stiffness curves and the time to heal (MODEL.md §4).
+"""Sigmoid fits of simulated callus-stiffness curves and the time to heal (docs/MODEL.md §10).
 
 Each curve Kc(t) (% of intact) is summarised by
 

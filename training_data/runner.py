@@ -240,7 +240,7 @@ def _execute(
 def spread_order(items: list[tuple[str, Scenario]]) -> list[tuple[str, Scenario]]:
     """The runs in a space-filling order: greedy farthest point in (BW, log Kax, gap) scaled
     to the validity range, starting nearest the centre. The order does not change any result;
-    it makes a partly finished grid (hours of FE runs, carried across sessions) cover the
+    it makes a partly finished grid (hours of FE runs, often stopped and resumed) cover the
     whole range early instead of one corner."""
     if len(items) < 3:
         return list(items)

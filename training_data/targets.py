@@ -1,4 +1,4 @@
-"""Calibration targets: in vivo (or simulated) callus stiffness at given days (docs/CALIBRATE.md).
+"""Calibration targets: in vivo (or simulated) Kc at given days (docs/CALIBRATION.md §5).
 
 A targets file is a CSV with the columns ``bodyweight_g, kax_n_per_mm, gap_mm, day, kc_mean`` and
 optionally ``kc_sd`` (a cell may be empty); other columns (``source``, ``note``) are ignored.
@@ -116,7 +116,7 @@ def _check_unique(targets: list[Target], where: str) -> None:
 
 
 def read_targets(path: str | os.PathLike[str]) -> TargetSet:
-    """Read and validate a targets CSV (format: module docstring, docs/CALIBRATE.md).
+    """Read and validate a targets CSV (format: module docstring, docs/CALIBRATION.md §5).
 
     Raises
     ------
