@@ -21,7 +21,8 @@ from ratheal.cli.app import app
 if TYPE_CHECKING:  # pragma: no cover
     from ratheal.surrogate.prediction import Prediction
 
-__all__ = ["predict_command", "train_command", "validate_command", "parse_days", "FORMATS"]
+__all__ = ["predict_command", "train_command", "validate_command", "parse_days", "FORMATS",
+           "write_prediction_csv", "required_positive"]
 
 #: Output formats of ``ratheal predict``.
 FORMATS = ("table", "json", "csv")
@@ -63,7 +64,8 @@ def _input_error(message: str) -> Exception:
     return InputError(message)
 
 
-def _required_positive(option: str, value: str | None) -> float:
+def required_positive(option: str, value: str | None) -> float:
+    """``value`` as a float > 0, or :class:`InputError` naming ``option`` (also if missing)."""
     from ratheal.fe_core.errors import require_positive
 
     if value is None:
@@ -71,10 +73,11 @@ def _required_positive(option: str, value: str | None) -> float:
     return require_positive(option, value)
 
 
-def parse_days(text: str) -> list[float]:
+def parse_days(text: str, option: str = "--days") -> list[float]:
     """Parse ``--days``: comma-separated numbers and inclusive ranges ``start:stop[:step]``.
 
-    Examples: ``"0,7,14,28"``, ``"0:84:7"``, ``"0:28,42,84"``.
+    Examples: ``"0,7,14,28"``, ``"0:84:7"``, ``"0:28,42,84"``. ``option`` is the name the error
+    messages give the value (the service's query parameter is ``days``).
     """
     days: list[float] = []
     for part in text.split(","):
@@ -95,13 +98,13 @@ def parse_days(text: str) -> list[float]:
                 start, step, n = float(part), 0.0, 0
         except (ValueError, OverflowError):
             raise _input_error(
-                f"--days: cannot read {part!r} (use numbers like 0,7,14 or ranges like 0:84:7)"
+                f"{option}: cannot read {part!r} (use numbers like 0,7,14 or ranges like 0:84:7)"
             ) from None
         if n + 1 + len(days) > MAX_DAYS:
-            raise _input_error(f"--days: more than {MAX_DAYS} days")
+            raise _input_error(f"{option}: more than {MAX_DAYS} days")
         days.extend(start + step * k for k in range(n + 1))
     if not days:
-        raise _input_error("--days: no days given")
+        raise _input_error(f"{option}: no days given")
     return days
 
 
@@ -241,10 +244,11 @@ def _print_table(p: Prediction, days_given: bool, verify: dict[str, Any] | None)
     typer.echo("\n".join(lines))
 
 
-def _print_csv(p: Prediction) -> None:
+def write_prediction_csv(p: Prediction, stream: Any = None) -> None:
+    """The ``--format csv`` rows of a one-scenario prediction, written to ``stream`` (stdout)."""
     import csv
 
-    writer = csv.writer(sys.stdout, lineterminator="\n")
+    writer = csv.writer(sys.stdout if stream is None else stream, lineterminator="\n")
     writer.writerow(["bodyweight_g", "kax_n_per_mm", "gap_mm", "day", "kc_mean_percent",
                      "kc_lower_percent", "kc_upper_percent"])
     for d, m, lo, hi in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper, strict=True):
@@ -329,9 +333,9 @@ def predict_command(
 
     Example: ratheal predict --bodyweight 400 --kax 50 --gap 1 --format json
     """
-    bw = _required_positive("--bodyweight", bodyweight)
-    k = _required_positive("--kax", kax)
-    g = _required_positive("--gap", gap)
+    bw = required_positive("--bodyweight", bodyweight)
+    k = required_positive("--kax", kax)
+    g = required_positive("--gap", gap)
     if output_format not in FORMATS:
         raise _input_error(f"--format must be one of {', '.join(FORMATS)}, got {output_format!r}")
     day_list = parse_days(days) if days is not None else None
@@ -350,7 +354,7 @@ def predict_command(
             data["verify"] = verified
         typer.echo(json.dumps(json_ready(data), allow_nan=False))
     elif output_format == "csv":
-        _print_csv(prediction)
+        write_prediction_csv(prediction)
     else:
         _print_table(prediction, day_list is not None, verified)
     if plot is not None:
