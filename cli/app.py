@@ -35,6 +35,7 @@ COMMAND_MODULES = [
     "ratheal.cli.models_cmd",
     "ratheal.cli.calibrate_cmd",
     "ratheal.cli.analysis_cmd",
+    "ratheal.cli.serve_cmd",  # imports the web stack only when `ratheal serve` runs
 ]
 
 _state = {"debug": False}

@@ -1,0 +1,78 @@
+"""The service's answers: predictions of the served model as JSON-ready dicts and CSV text.
+
+A single scenario's answer is the document ``ratheal predict --format json`` prints
+(:meth:`~ratheal.surrogate.prediction.Prediction.to_dict` with the model's id and source). A
+batch is one vectorised :func:`~ratheal.surrogate.prediction.predict` call: what all scenarios
+share (days, model, fidelity, warnings) is given once, and ``answers`` holds one object per
+scenario, in order, with the per-scenario fields of the single answer.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import fields
+from typing import Any
+
+from ratheal.cli.predict_cmd import write_prediction_csv
+from ratheal.cli.serve.holder import Served
+from ratheal.cli.serve.validation import Batch, Query
+from ratheal.surrogate.prediction import Prediction, json_ready, predict
+
+__all__ = ["SHARED_FIELDS", "SCENARIO_FIELDS", "predict_one", "single_answer", "batch_answer",
+           "csv_answer", "model_answer"]
+
+#: Fields of a prediction that every scenario of a batch shares (given once).
+SHARED_FIELDS = ("days", "simulated_days", "t_heal_search_days", "warnings", "fidelity", "model")
+#: Fields given per scenario in a batch's ``answers``.
+SCENARIO_FIELDS = tuple(f.name for f in fields(Prediction) if f.name not in SHARED_FIELDS)
+
+
+def predict_one(served: Served, query: Query) -> Prediction:
+    """The served model's prediction for one scenario, labelled with the model's id."""
+    prediction = predict(query.bodyweight_g, query.kax_n_per_mm, query.gap_mm, query.days,
+                         model=served.model)
+    prediction.model.update(served.origin)
+    return prediction
+
+
+def single_answer(served: Served, query: Query) -> dict[str, Any]:
+    """``GET /v1/predict``: the ``ratheal predict --format json`` document (JSON-ready)."""
+    return predict_one(served, query).to_dict()
+
+
+def batch_answer(served: Served, batch: Batch) -> dict[str, Any]:
+    """``POST /v1/predict``: one vectorised prediction, one answer per scenario."""
+    p = predict(batch.bodyweight_g, batch.kax_n_per_mm, batch.gap_mm, batch.days,
+                model=served.model)
+    p.model.update(served.origin)
+    # ndarray.tolist() per column, then one dict per scenario; NaN stays a float here and is
+    # written as null by the JSON encoder (orjson), as json_ready does for the single answer.
+    columns = [getattr(p, name).tolist() for name in SCENARIO_FIELDS]
+    answers = [dict(zip(SCENARIO_FIELDS, row, strict=True)) for row in zip(*columns, strict=True)]
+    shared = {name: json_ready(getattr(p, name)) for name in SHARED_FIELDS}
+    return {**shared, "n_scenarios": batch.n_scenarios, "answers": answers}
+
+
+def csv_answer(served: Served, query: Query) -> str:
+    """``GET /v1/predict.csv``: the rows of ``ratheal predict --format csv``."""
+    out = io.StringIO()
+    write_prediction_csv(predict_one(served, query), out)
+    return out.getvalue()
+
+
+def model_answer(served: Served) -> dict[str, Any]:
+    """``GET /v1/model``: id, training size, fidelity and provenance of the served model."""
+    model = served.model
+    meta = model.metadata
+    data = meta.get("training_data") or {}
+    return json_ready({
+        **served.origin,
+        **model.info(),
+        "loaded_utc": served.loaded_utc,
+        "horizon_days": model.horizon_days,
+        "curve_model": model.curve is not None,
+        "fidelity": model.fidelity_summary(),
+        "training_data": {k: v for k, v in data.items() if k != "provenance"},
+        "provenance": data.get("provenance"),
+        "retrain": meta.get("retrain"),
+    })

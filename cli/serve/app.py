@@ -1,0 +1,207 @@
+"""The ASGI application of ``ratheal serve``: routes, error responses, the model header.
+
+Routes: ``GET /v1/predict`` (one scenario), ``GET /v1/predict.csv`` (its curve as CSV),
+``POST /v1/predict`` (a batch), ``GET /v1/model``, ``GET /v1/health``, ``GET /`` (the page),
+``GET /openapi.json``. Each request takes the served model once from the
+:class:`~ratheal.cli.serve.holder.ModelHolder` and names it in the header ``X-Ratheal-Model``
+(and in the JSON ``model.id``). Bad input gives a 4xx JSON body
+``{"error": {"message", "field", "rule"}}``; an unexpected failure a 500 with a log line; the
+server keeps running either way.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from typing import Any
+
+import orjson
+from fastapi import FastAPI, Request
+from fastapi.responses import HTMLResponse, Response
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from ratheal.cli.serve.answers import (
+    batch_answer,
+    csv_answer,
+    model_answer,
+    predict_one,
+    single_answer,
+)
+from ratheal.cli.serve.holder import LOGGER_NAME, ModelHolder, Served, configure_logging
+from ratheal.cli.serve.page import render_page
+from ratheal.cli.serve.validation import (
+    MAX_BODY_BYTES,
+    MAX_SCENARIOS,
+    BadRequest,
+    batch_from_body,
+    check_size,
+    query_from_params,
+)
+from ratheal.fe_core.errors import InputError
+
+__all__ = ["create_app", "app_from_environment", "MODEL_HEADER", "ENV_MODEL", "ENV_MODEL_DIR",
+           "INLINE_MAX_BODY_BYTES"]
+
+#: Response header naming the model that computed the answer.
+MODEL_HEADER = "X-Ratheal-Model"
+#: Environment variables that carry ``--model`` and ``--model-dir`` to worker processes.
+ENV_MODEL, ENV_MODEL_DIR = "RATHEAL_SERVE_MODEL", "RATHEAL_SERVE_MODEL_DIR"
+#: Batch bodies up to this size (about 60 scenarios) are answered on the event loop; larger
+#: ones in a worker thread, so that other requests are still answered meanwhile.
+INLINE_MAX_BODY_BYTES = 4096
+
+log = logging.getLogger(LOGGER_NAME)
+_JSON = "application/json"
+_PARAM_DOCS = [
+    {"name": "bodyweight", "in": "query", "required": True, "schema": {"type": "number"},
+     "description": "Bodyweight in grams (> 0; validity range 250–550)."},
+    {"name": "kax", "in": "query", "required": True, "schema": {"type": "number"},
+     "description": "Fixator axial stiffness in N/mm (> 0; validity range 10–119)."},
+    {"name": "gap", "in": "query", "required": True, "schema": {"type": "number"},
+     "description": "Fracture gap in mm (> 0; validity range 0.5–2)."},
+    {"name": "days", "in": "query", "required": False, "schema": {"type": "string"},
+     "description": "Days of the curve: '0,7,14' or ranges '0:84:7' (default 0..84)."},
+]
+_BATCH_DOC = {"requestBody": {"required": True, "content": {_JSON: {"schema": {
+    "type": "object", "required": ["scenarios"],
+    "properties": {
+        "scenarios": {"type": "array", "maxItems": MAX_SCENARIOS, "items": {
+            "type": "object", "required": ["bodyweight", "kax", "gap"],
+            "properties": {k: {"type": "number"} for k in ("bodyweight", "kax", "gap")}}},
+        "days": {"oneOf": [{"type": "array", "items": {"type": "number"}},
+                           {"type": "string"}]}}}}}}}
+
+
+def _json(data: Any, served: Served, status: int = 200) -> Response:
+    return Response(orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY), status_code=status,
+                    media_type=_JSON, headers={MODEL_HEADER: served.label})
+
+
+def _error(exc: BadRequest, served: Served) -> Response:
+    return _json({**exc.to_dict(), "model": served.origin}, served, exc.status)
+
+
+async def _read_body(request: Request) -> bytes:
+    """The request body, refused (413) as soon as it exceeds :data:`MAX_BODY_BYTES`."""
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > MAX_BODY_BYTES:
+        raise BadRequest(f"the body ({declared} bytes) is larger than {MAX_BODY_BYTES} bytes",
+                         None, "too_large", 413)
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > MAX_BODY_BYTES:
+            raise BadRequest(f"the body is larger than {MAX_BODY_BYTES} bytes", None,
+                             "too_large", 413)
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _batch_response(served: Served, body: bytes) -> Response:
+    try:
+        decoded = orjson.loads(body)
+    except orjson.JSONDecodeError as exc:
+        raise BadRequest(f"the body is not valid JSON ({exc})", None, "malformed") from None
+    batch = batch_from_body(decoded)
+    if batch.days is None:
+        check_size(batch.n_scenarios, served.model.days.size)
+    return _json(batch_answer(served, batch), served)
+
+
+def create_app(holder: ModelHolder) -> FastAPI:
+    """The application answering with ``holder``'s model."""
+    app = FastAPI(title="ratheal", summary="Callus stiffness Kc(t) of rat femur osteotomies "
+                  "from the Gaussian-process surrogate", docs_url=None, redoc_url=None)
+    app.state.holder = holder
+    started = time.monotonic()
+
+    def _served(request: Request) -> Served:
+        """The model of this request, also for its error response."""
+        served = request.state.served = holder.current()
+        return served
+
+    @app.exception_handler(BadRequest)
+    async def bad_request(request: Request, exc: BadRequest) -> Response:
+        return _error(exc, getattr(request.state, "served", None) or holder.current())
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        rule = "not_found" if exc.status_code == 404 else "method"
+        error = BadRequest(f"{request.method} {request.url.path}: {exc.detail}", None, rule,
+                           exc.status_code)
+        return _error(error, holder.current())
+
+    @app.exception_handler(Exception)
+    async def server_error(request: Request, exc: Exception) -> Response:
+        log.exception("unexpected error answering %s %s", request.method, request.url.path)
+        served = holder.current()
+        return _json({"error": {"message": f"internal error ({type(exc).__name__}); see the "
+                                           "server log", "field": None, "rule": "internal"},
+                      "model": served.origin}, served, 500)
+
+    @app.get("/v1/health", summary="Liveness and the served model's id")
+    async def health() -> Response:
+        served = holder.current()
+        return _json({"status": "ok", "model": served.origin, "swaps": holder.swaps,
+                      "refused": holder.refusals, "pid": os.getpid(),
+                      "uptime_s": round(time.monotonic() - started, 3)}, served)
+
+    @app.get("/v1/model", summary="The served model: id, training size, fidelity, provenance")
+    async def model_info() -> Response:
+        served = holder.current()
+        return _json(model_answer(served), served)
+
+    @app.get("/v1/predict", summary="Kc(t) of one scenario (as `ratheal predict --format json`)",
+             openapi_extra={"parameters": _PARAM_DOCS})
+    async def predict_get(request: Request) -> Response:
+        served = _served(request)
+        return _json(single_answer(served, query_from_params(request.query_params.multi_items())),
+                     served)
+
+    @app.get("/v1/predict.csv", summary="The curve of one scenario as CSV",
+             openapi_extra={"parameters": _PARAM_DOCS})
+    async def predict_csv(request: Request) -> Response:
+        served = _served(request)
+        query = query_from_params(request.query_params.multi_items())
+        name = f"ratheal_bw{query.bodyweight_g:g}_kax{query.kax_n_per_mm:g}_gap{query.gap_mm:g}"
+        return Response(csv_answer(served, query), media_type="text/csv",
+                        headers={MODEL_HEADER: served.label,
+                                 "Content-Disposition": f'attachment; filename="{name}.csv"'})
+
+    @app.post("/v1/predict", summary="Kc(t) of many scenarios, one answer per scenario",
+              openapi_extra=_BATCH_DOC)
+    async def predict_post(request: Request) -> Response:
+        served = _served(request)
+        body = await _read_body(request)
+        if len(body) <= INLINE_MAX_BODY_BYTES:
+            return _batch_response(served, body)
+        return await run_in_threadpool(_batch_response, served, body)
+
+    @app.get("/", response_class=HTMLResponse, summary="The web page: form, plot, t_heal")
+    async def page(request: Request) -> Response:
+        served = holder.current()
+        params = dict(request.query_params)
+        status, prediction, error = 200, None, None
+        if params:
+            try:
+                prediction = predict_one(served, query_from_params(
+                    request.query_params.multi_items()))
+            except (BadRequest, InputError) as exc:
+                status, error = getattr(exc, "status", 400), str(exc)
+        html = render_page(params, served.label, prediction, error)
+        return HTMLResponse(html, status_code=status, headers={MODEL_HEADER: served.label})
+
+    return app
+
+
+def app_from_environment() -> FastAPI:
+    """The application of one worker process, configured by :data:`ENV_MODEL` and
+    :data:`ENV_MODEL_DIR` (``ratheal serve --workers N`` sets them)."""
+    from ratheal.surrogate.model_store import ModelStore
+
+    configure_logging()
+    model_dir = os.environ.get(ENV_MODEL_DIR)
+    store = ModelStore(model_dir) if model_dir else None
+    return create_app(ModelHolder(store, os.environ.get(ENV_MODEL) or None))

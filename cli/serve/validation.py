@@ -1,0 +1,213 @@
+"""Query parameters and request bodies of the service, as validated inputs.
+
+The rules and their wording are those of ``ratheal predict`` (``--bodyweight is required``,
+``... must be > 0, got '-1'``, ``--days: cannot read ...``), with the service's field names
+(``bodyweight``, ``kax``, ``gap``, ``days``; ``scenarios[3].gap`` in a batch). A bad value
+raises :class:`BadRequest`, which names the field, the rule broken and the HTTP status.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ratheal.cli.predict_cmd import parse_days, required_positive
+from ratheal.fe_core.errors import InputError
+from ratheal.surrogate.prediction import check_days
+
+__all__ = [
+    "BadRequest", "Query", "Batch", "PARAMETERS", "MAX_SCENARIOS", "MAX_BODY_BYTES",
+    "MAX_CURVE_POINTS", "UNITS", "query_from_params", "batch_from_body", "check_size",
+]
+
+#: Query parameters (and batch fields) of a scenario, and the inputs of ``predict()`` they are.
+PARAMETERS = {"bodyweight": "bodyweight_g", "kax": "kax_n_per_mm", "gap": "gap_mm"}
+#: Most scenarios one ``POST /v1/predict`` may hold.
+MAX_SCENARIOS = 20_000
+#: Largest request body accepted (bytes); 20,000 scenarios take about 1.2 MB.
+MAX_BODY_BYTES = 4 * 1024 * 1024
+#: Most curve points (scenarios × days) one request may ask for (bounds the answer's size).
+MAX_CURVE_POINTS = 2_000_000
+#: Units of the scenario parameters.
+UNITS = {"bodyweight": "g", "kax": "N/mm", "gap": "mm"}
+
+
+class BadRequest(Exception):
+    """A request the service refuses: HTTP ``status``, the ``field`` and ``rule`` broken.
+
+    Rules: ``required``, ``number``, ``finite``, ``positive``, ``days``, ``unknown``,
+    ``repeated``, ``malformed``, ``too_large``.
+    """
+
+    def __init__(self, message: str, field: str | None, rule: str, status: int = 400) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+        self.rule = rule
+        self.status = status
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON body of the error response."""
+        return {"error": {"message": self.message, "field": self.field, "rule": self.rule}}
+
+
+@dataclass(frozen=True)
+class Query:
+    """One validated scenario: inputs of ``predict()`` and the days (None: the model's)."""
+
+    bodyweight_g: float
+    kax_n_per_mm: float
+    gap_mm: float
+    days: list[float] | None
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Validated scenarios of a batch, one array each, and the shared days."""
+
+    bodyweight_g: np.ndarray
+    kax_n_per_mm: np.ndarray
+    gap_mm: np.ndarray
+    days: np.ndarray | None
+
+    @property
+    def n_scenarios(self) -> int:
+        """Number of scenarios."""
+        return int(self.bodyweight_g.size)
+
+
+def _rule_of(value: Any) -> str:
+    """Which rule of ``require_positive`` a refused value breaks."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return "number"
+    return "finite" if not math.isfinite(number) else "positive"
+
+
+def _positive(field: str, value: Any) -> float:
+    """``value`` as a number > 0, or :class:`BadRequest` with the CLI's wording."""
+    if isinstance(value, bool) or isinstance(value, (list, dict)):
+        raise BadRequest(f"{field} must be a number, got {value!r}", field, "number")
+    try:
+        return required_positive(field, value)
+    except InputError as exc:
+        rule = "required" if value is None else _rule_of(value)
+        raise BadRequest(str(exc), field, rule) from None
+
+
+def check_size(n_scenarios: int, n_days: int) -> None:
+    """:class:`BadRequest` (413) if the answer would exceed :data:`MAX_CURVE_POINTS`."""
+    if n_scenarios * n_days > MAX_CURVE_POINTS:
+        raise BadRequest(f"{n_scenarios} scenarios × {n_days} days are more than "
+                         f"{MAX_CURVE_POINTS} curve points a request", "days", "too_large", 413)
+
+
+def _days_from_text(text: str) -> list[float]:
+    try:
+        return parse_days(text, option="days")
+    except InputError as exc:
+        raise BadRequest(str(exc), "days", "days") from None
+
+
+def query_from_params(params: Sequence[tuple[str, str]]) -> Query:
+    """A :class:`Query` from the query string's ``(name, value)`` pairs.
+
+    Raises
+    ------
+    BadRequest
+        For an unknown or repeated parameter, or a missing, non-numeric, non-finite or
+        non-positive value, or unreadable days.
+    """
+    given: dict[str, str] = {}
+    allowed = (*PARAMETERS, "days")
+    for name, value in params:
+        if name not in allowed:
+            raise BadRequest(f"unknown parameter {name!r}; the parameters are "
+                             f"{', '.join(allowed)}", name, "unknown")
+        if name in given:
+            raise BadRequest(f"{name} is given more than once", name, "repeated")
+        given[name] = value
+    values = [_positive(name, given.get(name)) for name in PARAMETERS]
+    days = _days_from_text(given["days"]) if "days" in given else None
+    if days is not None:
+        check_size(1, len(days))
+    return Query(*values, days=days)
+
+
+def _batch_days(value: Any) -> np.ndarray:
+    if isinstance(value, str):
+        return np.asarray(_days_from_text(value), dtype=float)
+    if isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                       for v in value):
+        try:
+            return check_days(value)
+        except InputError as exc:
+            raise BadRequest(str(exc), "days", "days") from None
+    raise BadRequest("days must be a list of numbers or a text like '0:84:7', got "
+                     f"{repr(value)[:60]}", "days", "days")
+
+
+def _column(scenarios: list[Any], field: str) -> np.ndarray:
+    """One input of every scenario as an array; the first bad value raises :class:`BadRequest`.
+
+    Numbers are checked together; the per-value check (and its wording) runs only when one is
+    not a finite number > 0.
+    """
+    values = [s.get(field) for s in scenarios]
+    if all(type(v) is float or type(v) is int for v in values):
+        arr = np.array(values, dtype=float)
+        bad = ~(np.isfinite(arr) & (arr > 0))
+        if not bad.any():
+            return arr
+        first = int(np.flatnonzero(bad)[0])
+    else:
+        first = next(i for i, v in enumerate(values) if type(v) not in (float, int))
+    _positive(f"scenarios[{first}].{field}", values[first])
+    raise AssertionError("unreachable: the value above is refused")  # pragma: no cover
+
+
+def batch_from_body(body: Any) -> Batch:
+    """A :class:`Batch` from a decoded JSON body ``{"scenarios": [{...}, ...], "days": ...}``.
+
+    Raises
+    ------
+    BadRequest
+        For a body of another shape, an unknown field, more than :data:`MAX_SCENARIOS`
+        scenarios or :data:`MAX_CURVE_POINTS` curve points (status 413), or a bad value.
+    """
+    if not isinstance(body, Mapping):
+        raise BadRequest('the body must be a JSON object {"scenarios": [...]}', None, "malformed")
+    for key in body:
+        if key not in ("scenarios", "days"):
+            raise BadRequest(f"unknown field {key!r}; the fields are scenarios, days", key,
+                             "unknown")
+    scenarios = body.get("scenarios")
+    if scenarios is None:
+        raise BadRequest("scenarios is required", "scenarios", "required")
+    if not isinstance(scenarios, list) or not scenarios:
+        raise BadRequest("scenarios must be a non-empty list of objects {bodyweight, kax, gap}",
+                         "scenarios", "malformed")
+    if len(scenarios) > MAX_SCENARIOS:
+        raise BadRequest(f"{len(scenarios)} scenarios are more than {MAX_SCENARIOS} a request",
+                         "scenarios", "too_large", 413)
+    for i, scenario in enumerate(scenarios):
+        if not isinstance(scenario, dict):
+            raise BadRequest(f"scenarios[{i}] must be an object {{bodyweight, kax, gap}}, got "
+                             f"{repr(scenario)[:60]}", f"scenarios[{i}]", "malformed")
+        if len(scenario) != len(PARAMETERS) or any(k not in PARAMETERS for k in scenario):
+            for key in scenario:
+                if key not in PARAMETERS:
+                    raise BadRequest(f"unknown field {key!r} in scenarios[{i}]; the fields are "
+                                     f"{', '.join(PARAMETERS)}", f"scenarios[{i}].{key}",
+                                     "unknown")
+    columns = [_column(scenarios, field) for field in PARAMETERS]
+    days = _batch_days(body["days"]) if "days" in body else None
+    if days is not None:
+        check_size(len(scenarios), days.size)
+    return Batch(*columns, days=days)
+

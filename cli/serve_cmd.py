@@ -1,0 +1,109 @@
+"""``ratheal serve``: the prediction service (HTTP API and web page) on uvicorn.
+
+The web stack (FastAPI, uvicorn, orjson: the ``serve`` extra) is imported inside the command,
+so that the other commands and ``ratheal --help`` do not load it. See ``docs/SERVE.md``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import ipaddress
+from typing import Annotated
+
+import typer
+
+from ratheal.cli.app import app
+from ratheal.cli.predict_cmd import ModelDirOpt
+
+__all__ = ["serve_command", "is_loopback", "WEB_STACK"]
+
+#: Modules of the ``serve`` extra.
+WEB_STACK = ("fastapi", "uvicorn", "orjson")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is only reachable from this machine."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def _require_web_stack() -> None:
+    from ratheal.fe_core.errors import RathealError
+
+    missing = [name for name in WEB_STACK if importlib.util.find_spec(name) is None]
+    if missing:
+        raise RathealError(f"ratheal serve needs {', '.join(missing)}: install the serve extra "
+                           "with pip install \"ratheal[serve]\"")
+
+
+@app.command("serve")
+def serve_command(
+    host: Annotated[
+        str, typer.Option("--host", help="Address to listen on (loopback by default; the API "
+                                         "has no authentication).")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", help="TCP port.")] = 8000,
+    model: Annotated[
+        str | None,
+        typer.Option("--model", metavar="PATH|ID",
+                     help="Serve this model file (stem, .npz or .json) or store model id, "
+                          "never swapped (default: follow the store's current model)."),
+    ] = None,
+    model_dir: ModelDirOpt = None,
+    workers: Annotated[
+        int, typer.Option("--workers", help="Worker processes (each holds the model and "
+                                            "follows the store by itself).")
+    ] = 1,
+    access_log: Annotated[
+        bool, typer.Option("--access-log", help="Log every request (slower).")
+    ] = False,
+) -> None:
+    """Serve predictions over HTTP: a JSON API and a web page with the plot.
+
+    Without --model the server answers with the model store's current model and switches to
+    a newly promoted one (ratheal retrain, ratheal models rollback) from the next request on,
+    without a restart. Endpoints: / (page), /v1/predict (GET one scenario, POST a batch),
+    /v1/predict.csv, /v1/model, /v1/health, /openapi.json.
+
+    Example: ratheal serve --port 8000, then open http://127.0.0.1:8000/
+    """
+    import os
+
+    from ratheal.cli.output import note, warn
+    from ratheal.fe_core.errors import InputError
+
+    if not 0 <= port <= 65535:
+        raise InputError(f"--port must be 0–65535, got {port}")
+    if workers < 1:
+        raise InputError(f"--workers must be ≥ 1, got {workers}")
+    _require_web_stack()
+    import uvicorn
+
+    from ratheal.cli.serve.app import ENV_MODEL, ENV_MODEL_DIR, create_app
+    from ratheal.cli.serve.holder import ModelHolder, configure_logging
+    from ratheal.surrogate.model_store import ModelStore
+
+    configure_logging()
+    store = ModelStore(model_dir) if model_dir is not None else None
+    holder = ModelHolder(store, model)  # fails here, with one error line, if nothing loads
+    if not is_loopback(host):
+        warn(f"listening on {host}: the API has no authentication; anyone who can reach "
+             f"port {port} can query it")
+    following = "pinned" if model is not None else f"following the store {holder.store.root}"
+    note(f"ratheal serve: model {holder.current().label} ({following}) on "
+         f"http://{host}:{port}/ with {workers} worker{'s' if workers > 1 else ''}")
+    options = {"host": host, "port": port, "access_log": access_log, "log_level": "info",
+               "server_header": False}
+    if workers == 1:
+        uvicorn.run(create_app(holder), **options)
+        return
+    if model is not None:
+        os.environ[ENV_MODEL] = model
+    if model_dir is not None:
+        os.environ[ENV_MODEL_DIR] = str(model_dir)
+    uvicorn.run("ratheal.cli.serve.app:app_from_environment", factory=True, workers=workers,
+                **options)
