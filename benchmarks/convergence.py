@@ -1,4 +1,4 @@
-"""Mesh-convergence study of the three material models (issue: FE core).
+"""Mesh-convergence study of the three material models (docs/FE_CORE.md §9).
 
 EI and Kc of the intact tube, the woven-bone callus (index 1.5) and the flexible callus
 (index 2, 1 mm gap) at every named resolution. Writes a Markdown table (stdout, and

@@ -1,6 +1,6 @@
 """The floor that one exact factorization a day puts under the solve-equivalents of a simulation.
 
-Issue "Healing simulation", Must-show 6, asks for at most 40 solve-equivalents (wall time of an
+The healing simulation's speed target is at most 40 solve-equivalents (wall time of an
 84-day simulation / one cold solve of the day-0 physiological system). Every day's tissue update
 changes thousands of elements (benchmarks/daily_changes.py) and a factor from an earlier day is
 a poorer preconditioner than a new factorization costs (docs/FE_CORE.md §11), so the loop

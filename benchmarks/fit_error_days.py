@@ -1,7 +1,7 @@
 """On which day does the sigmoid fit of each stored run miss the most?
 
-Issue "Training data" asks for sigmoid fits whose max error is below 5 % of intact. This script
-reads a stored table (default: the shipped training set), recomputes every run's fit
+The paper's sigmoid fits missed by less than 5 % of intact; ours do not (docs/DATA.md §6).
+This script reads a stored table (default: the shipped training set), recomputes every run's fit
 residuals from its stored a, b, t0, and counts, among the runs that miss the limit, the day of
 the largest error — which tells whether the misfit sits at the start, at a kink or at the
 plateau of the curves (docs/DATA.md §5–§6).

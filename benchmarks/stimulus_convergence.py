@@ -1,14 +1,15 @@
 """Do the tissue stimuli themselves converge with the mesh, before any healing feedback?
 
-docs/FE_CORE.md §10 finds Kc(t) 7–24 % of intact apart between the default and
-the fine mesh under every rule variant tried. This script separates the two possible causes:
-it solves the physiological load case once, for a *prescribed* tissue state that is the same
-at every resolution (the whole healing region connective tissue, as on day 0, or a uniform
-bone concentration), and reports the volume fractions of each part of the healing region that
-lie in the bone window, in the cartilage window and in neither (the rules' decision on the
-first day), and volume-weighted quantiles of εv and εd. If these agree between resolutions,
-the stimulus field is resolved and the mesh dependence of the curves comes from the daily
-feedback; if they do not, the strain field itself is not resolved at the default mesh.
+With the earlier pin ties Kc(t) came out 7–24 % of intact apart between the default and the fine
+mesh under every rule variant tried (docs/history/healing.md; docs/FE_CORE.md §10). This script
+separates the two possible causes: it solves the physiological load case once, for a
+*prescribed* tissue state that is the same at every resolution (the whole healing region
+connective tissue, as on day 0, or a uniform bone concentration), and reports the volume
+fractions of each part of the healing region that lie in the bone window, in the cartilage
+window and in neither (the rules' decision on the first day), and volume-weighted quantiles of
+εv and εd. If these agree between resolutions, the stimulus field is resolved and the mesh
+dependence of the curves comes from the daily feedback; if they do not, the strain field itself
+is not resolved at the default mesh.
 
 Run: python benchmarks/stimulus_convergence.py [--levels coarse default fine] [--kax 30 102]
      [--bone 0 0.5] [--json OUT.json]

@@ -1,13 +1,14 @@
 """Does a length scale in the tissue rules remove the mesh dependence of the healing simulation?
 
-docs/FE_CORE.md §10 traces the 7–12 % differences in Kc(t) between the default
-and fine meshes to element-wise thresholds without a length scale: a finer mesh resolves higher
-strain peaks, so tissues differentiate elsewhere. ``RuleSettings.stimulus_radius_mm`` gives the
-rules a length scale (each healing element sees the volume-weighted mean of εv and εd over the
-healing elements within the radius; ``fe_core.smoothing``). This script runs the default model
-with the radii given, at the mesh levels given, and prints the largest difference of Kc(t)
-between consecutive levels; ``--set rules.FIELD=VALUE`` changes other rule settings (e.g. the
-thresholds of a calibration round), so the same script checks a calibrated length scale.
+Element-wise thresholds have no length scale (docs/FE_CORE.md §10), and with the earlier pin
+ties Kc(t) differed by 7–12 % of intact between the default and the fine mesh: a finer mesh
+resolves higher strain peaks, so tissues differentiate elsewhere.
+``RuleSettings.stimulus_radius_mm`` gives the rules a length scale (each healing element sees
+the volume-weighted mean of εv and εd over the healing elements within the radius;
+``fe_core.smoothing``). This script runs the default model with the radii given, at the mesh
+levels given, and prints the largest difference of Kc(t) between consecutive levels; ``--set
+rules.FIELD=VALUE`` changes other rule settings (e.g. the thresholds of a calibration screen),
+so the same script checks a calibrated length scale.
 
 Run: python benchmarks/stimulus_length_scale_probe.py [--radius 0 0.5 1.0]
      [--levels coarse default fine] [--kax 30] [--days 84] [--json OUT.json]
