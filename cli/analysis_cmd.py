@@ -1,8 +1,8 @@
 """``ratheal sensitivity``, ``ratheal compare`` and ``ratheal heal-map``: the surrogate's analyses.
 
 All three answer from the surrogate (``--model``, default the shipped model), print a table,
-JSON or CSV (``--format``) and draw a figure with ``--plot`` (docs/ANALYSIS.md). Inputs are taken
-as text and validated here, so every bad value gives one ``error:`` line and exit code 2.
+JSON or CSV (``--format``) and draw a figure with ``--plot`` (docs/SURROGATE.md §11). Inputs are
+taken as text and validated here, so every bad value gives one ``error:`` line and exit code 2.
 """
 
 from __future__ import annotations
@@ -248,7 +248,7 @@ def _compare_table(result: Any) -> str:
 def compare_command(
     studies: Annotated[Path | None, typer.Option(
         "--studies", metavar="FILE.csv",
-        help="Published in vivo results (required; see docs/ANALYSIS.md), e.g. "
+        help="Published in vivo results (required; see docs/SURROGATE.md §11), e.g. "
              "examples/studies.csv.")] = None,
     scatter: Annotated[str | None, typer.Option(
         "--scatter", metavar="PERCENT",

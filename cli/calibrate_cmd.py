@@ -1,6 +1,6 @@
 """``ratheal calibrate``: Latin-hypercube calibration of the four rat thresholds.
 
-See docs/CALIBRATE.md.
+See docs/CALIBRATION.md §5–§8.
 
 Heavy libraries are imported inside the command so that ``ratheal --help`` stays fast.
 """
@@ -51,7 +51,7 @@ def calibrate_command(
         Path | None,
         typer.Option("--targets", metavar="FILE.csv",
                      help="Targets CSV: bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean[,kc_sd] "
-                          "(required; see docs/CALIBRATE.md)."),
+                          "(required; see docs/CALIBRATION.md §5)."),
     ] = None,
     designs: Annotated[
         int, typer.Option("--designs", metavar="N",

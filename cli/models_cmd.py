@@ -332,7 +332,7 @@ def history(
 ) -> None:
     """The retrain history: one entry per retrain, rollback or added model, oldest first.
 
-    The file itself is ROOT/history.jsonl (one JSON object per line; see docs/RETRAIN.md).
+    The file itself is ROOT/history.jsonl (one JSON object per line; see docs/CLI.md §9).
 
     Example: ratheal models history --last 7
     """

@@ -135,7 +135,7 @@ def retrain_command(
     3. refit on the base training table plus every run the store holds;
     4. validate the new and the current model on the held-out validation table;
     5. promote atomically only if every gate passes (median and p90 max |ΔKc|, median
-    |Δt_heal|, band coverage 90–99 %, heal mismatches; see docs/RETRAIN.md);
+    |Δt_heal|, band coverage 90–99 %, heal mismatches; see docs/CLI.md §7);
     6. append a line to the history (`ratheal models history`).
 
     A second retrain on the same store is refused (exit 1) while one runs.

@@ -84,18 +84,18 @@ def simulate_command(
     = "default",
     thresholds: Annotated[str, typer.Option(help="Tissue rules: rat (calibrated defaults), "
                                             "paper-rat (the paper's values), sheep or rat-graded "
-                                            "(graded rates, docs/CALIBRATION.md round 5).")]
+                                            "(graded rates, docs/CALIBRATION.md §4).")]
     = "rat",
     stimulus_radius: Annotated[float, typer.Option(
         help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
-             "this radius (0 = element-wise, the default; docs/HEALING.md).")] = 0.0,
+             "this radius (0 = element-wise, the default; docs/FE_CORE.md §10).")] = 0.0,
     rate_ramp_fraction: Annotated[float | None, typer.Option(
         help="Graded rates: formation falls to 0 at the window edges and resorption rises "
              "outside them over this fraction of each edge's scale (0 = all-or-nothing "
-             "rates; default: the --thresholds preset's value; docs/ASSUMPTIONS.md).")] = None,
+             "rates; default: the --thresholds preset's value; docs/MODEL.md §7).")] = None,
     progenitor_diffusion: Annotated[float, typer.Option(
         help="Progenitor-cell diffusion from the cortex, mm²/day: formation is scaled by the "
-             "cell density that has arrived (0 = none, the default; docs/ASSUMPTIONS.md).")]
+             "cell density that has arrived (0 = none, the default; docs/MODEL.md §7).")]
     = 0.0,
     output_format: Annotated[str, typer.Option("--format", help="table, json or csv.")] = "table",
     out: Annotated[Path | None, typer.Option(help="Write the result to this file instead of "
