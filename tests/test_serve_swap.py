@@ -56,6 +56,15 @@ def publish_variants(store: ModelStore, model, n: int) -> list[str]:
     return [store.publish(synthetic_variant(model, k)).id for k in range(n)]
 
 
+def store_with_variants(tmp_path, model, n: int) -> tuple[ModelStore, list[str]]:
+    """A store holding ``n`` SYNTHETIC variants, the first one current."""
+    store = ModelStore(tmp_path / "store")
+    ids = publish_variants(store, model, n)
+    with store.lock():
+        store.switch(ids[0])
+    return store, ids
+
+
 def corrupt_model(store: ModelStore, model) -> str:
     """Publish a variant, then damage its arrays (the JSON's hash no longer matches)."""
     ref = store.publish(synthetic_variant(model, 99))
@@ -77,10 +86,7 @@ def offer(store: ModelStore, model_id: str) -> None:
 
 
 def test_holder_follows_the_pointer_and_refuses_bad_models(tmp_path, synthetic_model, caplog):
-    store = ModelStore(tmp_path / "store")
-    ids = publish_variants(store, synthetic_model, 2)
-    with store.lock():
-        store.switch(ids[0])
+    store, ids = store_with_variants(tmp_path, synthetic_model, 2)
     holder = ModelHolder(store)
     first = holder.current()
     assert first.label == ids[0] and holder.current() is first  # unchanged pointer: same
@@ -104,10 +110,7 @@ def test_holder_follows_the_pointer_and_refuses_bad_models(tmp_path, synthetic_m
 
 
 def test_holder_refuses_an_incompatible_format_version(tmp_path, synthetic_model, caplog):
-    store = ModelStore(tmp_path / "store")
-    good, other = publish_variants(store, synthetic_model, 2)
-    with store.lock():
-        store.switch(good)
+    store, (good, other) = store_with_variants(tmp_path, synthetic_model, 2)
     holder = ModelHolder(store)
     json_path = model_paths(store.ref(other).stem)[1]
     meta = json.loads(json_path.read_text())
@@ -120,10 +123,7 @@ def test_holder_refuses_an_incompatible_format_version(tmp_path, synthetic_model
 
 
 def test_holder_refuses_a_model_that_fails_the_probe(tmp_path, synthetic_model, monkeypatch):
-    store = ModelStore(tmp_path / "store")
-    good, other = publish_variants(store, synthetic_model, 2)
-    with store.lock():
-        store.switch(good)
+    store, (good, other) = store_with_variants(tmp_path, synthetic_model, 2)
     holder = ModelHolder(store)
     broken = dataclasses.replace(load_model(store.ref(other).stem), band_floor_sd=float("nan"))
     import ratheal.cli.serve.holder as holder_module
@@ -134,10 +134,7 @@ def test_holder_refuses_a_model_that_fails_the_probe(tmp_path, synthetic_model, 
 
 
 def test_a_pinned_model_is_never_swapped(tmp_path, synthetic_model):
-    store = ModelStore(tmp_path / "store")
-    ids = publish_variants(store, synthetic_model, 2)
-    with store.lock():
-        store.switch(ids[0])
+    store, ids = store_with_variants(tmp_path, synthetic_model, 2)
     holder = ModelHolder(store, pinned=ids[1])
     assert holder.current().label == ids[1]
     file_holder = ModelHolder(store, pinned=str(store.ref(ids[0]).stem) + ".npz")

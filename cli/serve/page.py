@@ -91,7 +91,8 @@ def svg_plot(p: Prediction) -> str:
     if p.t_heal_days is not None and math.isfinite(p.t_heal_days) and x0 <= p.t_heal_days <= x1:
         parts.append(f'<line id="t-heal-line" x1="{sx(p.t_heal_days):.1f}" y1="{top}" '
                      f'x2="{sx(p.t_heal_days):.1f}" y2="{top + h}" stroke="#555" '
-                     'stroke-dasharray="2 3"/>')
+                     f'stroke-dasharray="2 3"/><text x="{sx(p.t_heal_days) + 4:.1f}" '
+                     f'y="{top + h - 6}" fill="#555">t_heal {p.t_heal_days:.1f} d</text>')
     parts.append(f'<polyline id="kc-mean" fill="none" stroke="#1f77b4" stroke-width="2" '
                  f'points="{points(days, mean)}"/>')
     parts.append(f'<rect x="{left}" y="{top}" width="{w}" height="{h}" fill="none" '
