@@ -19,7 +19,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ServerProcess", "free_port", "fetch", "START_TIMEOUT_S"]
+__all__ = ["ServerProcess", "free_port", "fetch", "shipped_model_server", "START_TIMEOUT_S"]
 
 #: How long a server may take to answer its first request (imports under a loaded machine).
 START_TIMEOUT_S = 90.0
@@ -126,3 +126,10 @@ class ServerProcess:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
+
+
+def shipped_model_server(tmp_path_factory, name: str) -> ServerProcess:
+    """A started server with an empty model store of its own (the shipped model answers)."""
+    home = tmp_path_factory.mktemp(f"{name}-home")
+    log = tmp_path_factory.mktemp(f"{name}-log") / "server.log"
+    return ServerProcess(log, env={"RATHEAL_HOME": str(home)}).start()

@@ -11,7 +11,7 @@ import subprocess
 import sys
 
 import pytest
-from serve_server import ServerProcess, fetch
+from serve_server import fetch, shipped_model_server
 
 pytest.importorskip("fastapi")
 pytest.importorskip("uvicorn")
@@ -24,9 +24,7 @@ SCENARIO = "bodyweight=400&kax=30&gap=1"
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """A server with an empty model store: it answers with the shipped model."""
-    home = tmp_path_factory.mktemp("serve-home")
-    log = tmp_path_factory.mktemp("serve-log") / "server.log"
-    with ServerProcess(log, env={"RATHEAL_HOME": str(home)}) as proc:
+    with shipped_model_server(tmp_path_factory, "api") as proc:
         yield proc
     assert "Traceback" not in proc.log()
 
@@ -209,6 +207,16 @@ def test_post_ten_thousand_scenarios(server):
     status, _, data = post_json(server, {"scenarios": _scenarios(10_000), "days": "0:84:7"})
     assert status == 200 and data["n_scenarios"] == 10_000 and len(data["answers"]) == 10_000
     assert all(len(a["kc_mean"]) == 13 for a in data["answers"][::997])
+
+
+def test_a_repeated_query_is_answered_from_the_cache_with_the_same_bytes(server):
+    path = "/v1/predict?bodyweight=321&kax=45&gap=0.75&days=0:84:2"
+    _, _, before = get_json(server, "/v1/health")
+    first, second = fetch(server.url + path), fetch(server.url + path)
+    _, _, after = get_json(server, "/v1/health")
+    assert first[0] == second[0] == 200 and first[2] == second[2]
+    assert after["cache"]["hits"] == before["cache"]["hits"] + 1
+    assert after["cache"]["misses"] == before["cache"]["misses"] + 1
 
 
 def test_model_and_health(server):

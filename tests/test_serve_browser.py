@@ -14,7 +14,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from serve_server import ServerProcess
+from serve_server import shipped_model_server
 
 pytest.importorskip("uvicorn")
 from playwright.sync_api import Error as PlaywrightError  # noqa: E402
@@ -29,9 +29,7 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    home = tmp_path_factory.mktemp("browser-home")
-    log = tmp_path_factory.mktemp("browser-log") / "server.log"
-    with ServerProcess(log, env={"RATHEAL_HOME": str(home)}) as proc:
+    with shipped_model_server(tmp_path_factory, "browser") as proc:
         yield proc
 
 

@@ -93,6 +93,8 @@ def test_holder_follows_the_pointer_and_refuses_bad_models(tmp_path, synthetic_m
     with store.lock():
         store.switch(ids[1])
     assert holder.current().label == ids[1] and holder.swaps == 1
+    new_answers = holder.current().answers
+    assert new_answers is not first.answers and len(new_answers) == 0  # a new model: none yet
     caplog.set_level(logging.INFO, logger=LOGGER_NAME)
     bad = corrupt_model(store, synthetic_model)
     offer(store, bad)

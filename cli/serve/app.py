@@ -74,9 +74,14 @@ _BATCH_DOC = {"requestBody": {"required": True, "content": {_JSON: {"schema": {
                            {"type": "string"}]}}}}}}}
 
 
+def _encode(data: Any) -> bytes:
+    """JSON bytes (NaN and ±inf become null, as ``ratheal predict --format json`` writes)."""
+    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
 def _json(data: Any, served: Served, status: int = 200) -> Response:
-    return Response(orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY), status_code=status,
-                    media_type=_JSON, headers={MODEL_HEADER: served.label})
+    return Response(_encode(data), status_code=status, media_type=_JSON,
+                    headers={MODEL_HEADER: served.label})
 
 
 def _error(exc: BadRequest, served: Served) -> Response:
@@ -146,6 +151,8 @@ def create_app(holder: ModelHolder) -> FastAPI:
         served = holder.current()
         return _json({"status": "ok", "model": served.origin, "swaps": holder.swaps,
                       "refused": holder.refusals, "pid": os.getpid(),
+                      "cache": {"entries": len(served.answers), "hits": served.answers.hits,
+                                "misses": served.answers.misses},
                       "uptime_s": round(time.monotonic() - started, 3)}, served)
 
     @app.get("/v1/model", summary="The served model: id, training size, fidelity, provenance")
@@ -157,8 +164,12 @@ def create_app(holder: ModelHolder) -> FastAPI:
              openapi_extra={"parameters": _PARAM_DOCS})
     async def predict_get(request: Request) -> Response:
         served = _served(request)
-        return _json(single_answer(served, query_from_params(request.query_params.multi_items())),
-                     served)
+        query = query_from_params(request.query_params.multi_items())
+        encoded = served.answers.get(query)
+        if encoded is None:
+            encoded = _encode(single_answer(served, query))
+            served.answers.put(query, encoded)
+        return Response(encoded, media_type=_JSON, headers={MODEL_HEADER: served.label})
 
     @app.get("/v1/predict.csv", summary="The curve of one scenario as CSV",
              openapi_extra={"parameters": _PARAM_DOCS})

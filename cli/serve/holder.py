@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ratheal.cli.serve.cache import AnswerCache
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import VALIDITY_RANGE
 from ratheal.surrogate.artifact import load_model, model_paths
@@ -92,12 +93,15 @@ class Served:
         ``file:PATH`` for a model file.
     loaded_utc : str
         When this process started serving it.
+    answers : AnswerCache
+        Encoded answers of this model to repeated queries (empty for a newly served model).
     """
 
     model: SurrogateModel
     origin: dict[str, Any]
     label: str
     loaded_utc: str = field(default_factory=utc_now)
+    answers: AnswerCache = field(default_factory=AnswerCache, repr=False, compare=False)
 
 
 def _pointer_key(path: Path) -> tuple[int, int, int] | None:

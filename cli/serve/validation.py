@@ -57,12 +57,15 @@ class BadRequest(Exception):
 
 @dataclass(frozen=True)
 class Query:
-    """One validated scenario: inputs of ``predict()`` and the days (None: the model's)."""
+    """One validated scenario: inputs of ``predict()`` and the days (None: the model's).
+
+    Hashable: equal queries are the same key of an answer cache.
+    """
 
     bodyweight_g: float
     kax_n_per_mm: float
     gap_mm: float
-    days: list[float] | None
+    days: tuple[float, ...] | None
 
 
 @dataclass(frozen=True)
@@ -133,7 +136,7 @@ def query_from_params(params: Sequence[tuple[str, str]]) -> Query:
             raise BadRequest(f"{name} is given more than once", name, "repeated")
         given[name] = value
     values = [_positive(name, given.get(name)) for name in PARAMETERS]
-    days = _days_from_text(given["days"]) if "days" in given else None
+    days = tuple(_days_from_text(given["days"])) if "days" in given else None
     if days is not None:
         check_size(1, len(days))
     return Query(*values, days=days)
