@@ -36,6 +36,7 @@ import numpy as np
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash
+from ratheal.training_data.calibration_variables import check_rule_order, with_settings
 from ratheal.training_data.progress import Progress
 from ratheal.training_data.provenance import code_revision, model_version, run_key
 from ratheal.training_data.runs import RunStore
@@ -62,6 +63,7 @@ __all__ = [
     "parse_ranges",
     "threshold_designs",
     "design_settings",
+    "design_variables",
     "score_curves",
     "simulated_targets",
     "default_calibration_store",
@@ -94,7 +96,10 @@ _DIGITS = 7
 
 
 def check_ranges(ranges: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
-    """Validated ranges for all four thresholds (missing ones take :data:`DEFAULT_RANGES`).
+    """Validated ranges for all four thresholds (missing ones take :data:`DEFAULT_RANGES`)
+    and for any other calibration variable, named by its dotted settings path
+    (:mod:`.calibration_variables`; the path itself is checked against the settings when the
+    designs are made).
 
     Raises
     ------
@@ -104,10 +109,11 @@ def check_ranges(ranges: Mapping[str, tuple[float, float]]) -> dict[str, tuple[f
         bone window is εv,cart,high ≤ εv ≤ −εv,cart,high [paper]), εd,cart,high above
         εd,cart,low = 0 and εd,bone,high above εd,bone,low = 1000 µε [paper].
     """
-    unknown = sorted(set(ranges) - set(THRESHOLDS))
+    unknown = sorted(n for n in set(ranges) - set(THRESHOLDS) if "." not in n)
     if unknown:
         raise InputError(f"unknown threshold(s) {', '.join(unknown)}; choose from "
-                         f"{', '.join(THRESHOLDS)}")
+                         f"{', '.join(THRESHOLDS)} (other settings by their path, e.g. "
+                         "load.moment_x_bw_mm)")
     out = dict(DEFAULT_RANGES)
     for name, bounds in ranges.items():
         low, high = (float(v) for v in bounds)
@@ -169,35 +175,39 @@ def threshold_designs(
     ranges: Mapping[str, tuple[float, float]] | None = None,
     seed: int = DEFAULT_SEED,
 ) -> list[dict[str, float]]:
-    """A Latin hypercube of ``n_designs`` threshold sets.
+    """A Latin hypercube of ``n_designs`` designs of the calibration variables.
 
-    Only the thresholds whose range has two different bounds are sampled (the hypercube's
-    dimension is their number); the others are fixed at their single value.
-    ``scipy.stats.qmc.LatinHypercube(d, seed=seed)``: each free threshold takes exactly one value
-    in each of ``n_designs`` equal strata of its range.
+    The variables are the four thresholds and any other setting named in ``ranges`` by its
+    dotted path. Only variables whose range has two different bounds are sampled (the
+    hypercube's dimension is their number); the others are fixed at their single value.
+    ``scipy.stats.qmc.LatinHypercube(d, seed=seed)``: each free variable takes exactly one
+    value in each of ``n_designs`` equal strata of its range.
 
     Returns
     -------
     list of dict
-        ``{name: value}`` (fractions) for the four thresholds, rounded to 7 decimals.
+        ``{name: value}`` for the four thresholds (fractions), then the other variables in
+        the order of ``ranges``, rounded to 7 decimals.
 
     Raises
     ------
     InputError
-        If ``n_designs < 1`` or no threshold has a range.
+        If ``n_designs < 1`` or no variable has a range.
     """
     from scipy.stats import qmc
 
     if not isinstance(n_designs, int) or isinstance(n_designs, bool) or n_designs < 1:
         raise InputError(f"the number of designs must be an integer >= 1, got {n_designs!r}")
     bounds = check_ranges(ranges or {})
-    free = [name for name in THRESHOLDS if bounds[name][0] < bounds[name][1]]
+    names = design_variables(bounds)
+    free = [name for name in names if bounds[name][0] < bounds[name][1]]
     if not free:
-        raise InputError("every threshold is fixed: give at least one a range low:high")
+        raise InputError("every threshold is fixed and no other variable varies: give at "
+                         "least one a range low:high")
     unit = qmc.LatinHypercube(d=len(free), seed=seed).random(n_designs)
     designs = []
     for row in unit:
-        values = {name: bounds[name][0] for name in THRESHOLDS}
+        values = {name: bounds[name][0] for name in names}
         for name, u in zip(free, row, strict=True):
             low, high = bounds[name]
             values[name] = low + float(u) * (high - low)
@@ -205,13 +215,30 @@ def threshold_designs(
     return designs
 
 
-def design_settings(base: ModelSettings, thresholds: Mapping[str, float]) -> ModelSettings:
-    """``base`` with the four thresholds replaced (every other rule setting kept)."""
-    return base.replace(rules=dataclasses.replace(base.rules, **dict(thresholds)))
+def design_variables(ranges: Mapping[str, Any]) -> list[str]:
+    """Names of the calibration variables: the four thresholds, then the others in order."""
+    return [*THRESHOLDS, *(n for n in ranges if n not in THRESHOLDS)]
+
+
+def design_settings(base: ModelSettings, design: Mapping[str, float]) -> ModelSettings:
+    """``base`` with the design's values (thresholds by name, other settings by their dotted
+    path) replaced, every other setting kept.
+
+    Raises
+    ------
+    InputError
+        For an unknown setting path, or rule windows that cannot be used
+        (:func:`~.calibration_variables.check_rule_order`).
+    """
+    settings = with_settings(base, design)
+    check_rule_order(settings)
+    return settings
 
 
 def score_curves(
-    targets: TargetSet, curves: Mapping[Any, tuple[Sequence[float], Sequence[float]]]
+    targets: TargetSet,
+    curves: Mapping[Any, tuple[Sequence[float], Sequence[float]]],
+    gap_fractions: Mapping[Any, Mapping[str, Sequence[float]]] | None = None,
 ) -> dict[str, Any]:
     """Score one design: how far its simulated Kc is from the targets.
 
@@ -221,17 +248,24 @@ def score_curves(
     curves : mapping
         ``{scenario: (days, kc_percent)}`` of the design's runs; Kc on a target day between
         simulated days is interpolated linearly.
+    gap_fractions : mapping, optional
+        ``{scenario: {tissue: daily gap volume fractions}}``, needed for targets with tissue
+        criteria (interpolated like Kc).
 
     Returns
     -------
     dict
-        ``score`` Σ wᵢ|Δᵢ| / Σ wᵢ with wᵢ = 1/SDᵢ (% of intact; the plain mean absolute
-        difference when no SD is given); ``mad_percent`` (unweighted mean |Δ|);
-        ``max_abs_percent``; ``mean_abs_z`` (mean |Δ|/SD over targets with an SD, NaN if none);
-        ``kc_sim`` and ``diff`` per target (simulated − target).
+        ``score`` Σ wᵢ|Δᵢ| / Σ wᵢ with wᵢ = 1/SD (% of intact; the plain mean absolute
+        difference when no SD is given), where Δᵢ is sim − mean for a mean target and the
+        shortfall outside the band for an interval target (the paper's "mean shortfall");
+        ``mad_percent`` (unweighted mean |Δ|); ``max_abs_percent``; ``mean_abs_z`` (mean |Δ|/SD
+        over targets with an SD, NaN if none); ``kc_sim`` and ``diff`` (Δ) per target;
+        ``criteria_met`` (every band holds and every tissue criterion is met) and ``checks``
+        (one per interval bound and tissue criterion: what, required, simulated, met).
     """
     weights = target_weights(targets)
     sim = np.empty(len(targets))
+    checks: list[dict[str, Any]] = []
     for i, target in enumerate(targets.targets):
         days, kc = curves[target.scenario]
         days_arr = np.asarray(days, dtype=float)
@@ -239,8 +273,8 @@ def score_curves(
             raise RathealError(f"target day {target.day:g} lies after the simulated "
                                f"{days_arr[-1]:g} days")
         sim[i] = float(np.interp(target.day, days_arr, np.asarray(kc, dtype=float)))
-    goal = np.array([t.kc_mean for t in targets.targets])
-    diff = sim - goal
+        checks.extend(_target_checks(target, sim[i], days_arr, gap_fractions))
+    diff = np.array([t.miss(k) for t, k in zip(targets.targets, sim, strict=True)])
     sds = np.array([np.nan if t.kc_sd is None else t.kc_sd for t in targets.targets])
     with np.errstate(invalid="ignore"):
         z = np.abs(diff) / sds
@@ -251,7 +285,30 @@ def score_curves(
         "mean_abs_z": float(np.nanmean(z)) if np.isfinite(z).any() else math.nan,
         "kc_sim": sim.tolist(),
         "diff": diff.tolist(),
+        "criteria_met": all(c["met"] for c in checks),
+        "checks": checks,
     }
+
+
+def _target_checks(target: Any, kc_sim: float, days: np.ndarray,
+                   gap_fractions: Mapping[Any, Mapping[str, Sequence[float]]] | None
+                   ) -> list[dict[str, Any]]:
+    """The pass/fail checks of one target: its band and its gap tissue criteria."""
+    where = (f"{target.scenario.bodyweight_g:g} g, {target.scenario.kax_n_per_mm:g} N/mm, "
+             f"{target.scenario.gap_mm:g} mm, day {target.day:g}")
+    checks = []
+    if target.is_interval:
+        checks.append({"target": where, "what": "Kc %", "required": target.label(),
+                       "simulated": kc_sim, "met": target.miss(kc_sim) == 0.0})
+    for tissue, least in target.gap_min:
+        if gap_fractions is None or target.scenario not in gap_fractions:
+            raise RathealError(f"the tissue criterion gap {tissue} of {where} needs the gap "
+                               "fractions of the run")
+        daily = np.asarray(gap_fractions[target.scenario][tissue], dtype=float)
+        value = float(np.interp(target.day, days[:daily.size], daily))
+        checks.append({"target": where, "what": f"gap {tissue} fraction",
+                       "required": f"≥ {least:g}", "simulated": value, "met": value >= least})
+    return checks
 
 
 def simulated_targets(
@@ -346,6 +403,10 @@ class DesignScore:
         One per target scenario.
     error : str
         First error of a failed design.
+    criteria_met : bool
+        Every interval target and tissue criterion holds (False unless done).
+    checks : list of dict
+        The pass/fail checks of :func:`score_curves`.
     """
 
     index: int
@@ -359,6 +420,8 @@ class DesignScore:
     diff: list[float] = field(default_factory=list)
     run_keys: list[str] = field(default_factory=list)
     error: str = ""
+    criteria_met: bool = False
+    checks: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -444,6 +507,7 @@ def run_calibration(
     retry_failed: bool = False,
     threads_per_worker: int | None = None,
     progress: bool = True,
+    designs: Sequence[Mapping[str, float]] | None = None,
 ) -> CalibrationResult:
     """Simulate every threshold design for the target scenarios, score and rank the designs.
 
@@ -453,6 +517,10 @@ def run_calibration(
         From :func:`~.targets.read_targets`.
     n_designs : int
         Size of the Latin hypercube (the paper used 600).
+    designs : sequence of mapping, keyword-only, optional
+        The designs to run instead of the hypercube (``{name: value}`` for every variable of
+        ``ranges``), e.g. a hypercube followed by emulator proposals
+        (:func:`ratheal.surrogate.calibration_search.run_guided_calibration`).
     ranges : mapping, optional
         ``{name: (low, high)}`` in fractions; missing names take :data:`DEFAULT_RANGES`; a range
         with low == high fixes the threshold.
@@ -500,7 +568,9 @@ def run_calibration(
     if base.days < targets.last_day:
         raise InputError(f"the simulations cover {base.days} days, but a target lies on day "
                          f"{targets.last_day}")
-    designs = threshold_designs(n_designs, bounds, seed)
+    if designs is None:
+        designs = threshold_designs(n_designs, bounds, seed)
+    designs = [dict(d) for d in designs]
     version = model_version()
     name = simulator_name(simulator)
     key_sim = None if name == DEFAULT_SIMULATOR else name
@@ -514,6 +584,8 @@ def run_calibration(
     _check_simulator(simulator)
     store = RunStore(store_dir if store_dir is not None else default_calibration_store())
     tag = _tag(targets, bounds, n_designs, seed, base, name)
+    if len(designs) != n_designs:
+        tag += f"-plus{len(designs) - n_designs}"
     out = Path(out_dir) if out_dir is not None else store.root / "calibration" / tag
     revision = code_revision()
     ran = {DONE: 0, FAILED: 0}
@@ -547,6 +619,9 @@ def run_calibration(
                 "tag": tag, "n_designs": n_designs, "seed": seed,
                 "ranges": {k: list(v) for k, v in bounds.items()},
                 "free_thresholds": [k for k in THRESHOLDS if bounds[k][0] < bounds[k][1]],
+                "free_variables": [k for k in design_variables(bounds)
+                                   if bounds[k][0] < bounds[k][1]],
+                "designs_run": len(designs),
                 "runs_total": len(flat), "runs_ran_done": ran[DONE],
                 "runs_ran_failed": ran[FAILED], "runs_skipped": len(flat) - len(tasks),
                 "wall_seconds": time.perf_counter() - t_start, "store": str(store.root),

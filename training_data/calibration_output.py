@@ -60,7 +60,11 @@ def rank(
         else:
             curves = {s: (r["result"]["days"], r["result"]["kc_percent"])
                       for s, r in zip(targets.scenarios, found, strict=True)}
-            scored.append(DesignScore(status=DONE, **common, **score_curves(targets, curves)))
+            gaps = {s: r["result"]["fractions"]["gap"]
+                    for s, r in zip(targets.scenarios, found, strict=True)
+                    if "gap" in r["result"].get("fractions", {})}
+            scored.append(DesignScore(status=DONE, **common,
+                                      **score_curves(targets, curves, gaps)))
     scored.sort(key=lambda d: (d.score, d.index))
     return scored + failed + pending
 
@@ -73,16 +77,31 @@ def _num(value: float, spec: str = ".4f") -> str:
     return "" if value is None or not math.isfinite(value) else format(value, spec)
 
 
-def ranking_rows(ranking: Sequence[DesignScore]) -> list[list[str]]:
-    """Rows of ``ranking.csv`` (header first)."""
+def _variable_columns(ranking: Sequence[DesignScore]) -> tuple[list[str], list[str]]:
+    """The design variables and their column names: thresholds in %, others in their units."""
+    from ratheal.training_data.calibration import THRESHOLDS, design_variables
+
+    names = design_variables(ranking[0].thresholds) if ranking else list(THRESHOLDS)
+    return names, [f"{n}_percent" if n in THRESHOLDS else n for n in names]
+
+
+def _variable_cells(d: DesignScore, names: Sequence[str]) -> list[str]:
     from ratheal.training_data.calibration import THRESHOLDS
 
-    rows = [["rank", "design", *(f"{t}_percent" for t in THRESHOLDS), "status", "score",
-             "mad_percent", "max_abs_percent", "mean_abs_z", "error"]]
+    return [_pct(d.thresholds[n]) if n in THRESHOLDS else f"{d.thresholds[n]:.7g}"
+            for n in names]
+
+
+def ranking_rows(ranking: Sequence[DesignScore]) -> list[list[str]]:
+    """Rows of ``ranking.csv`` (header first)."""
+    names, columns = _variable_columns(ranking)
+    rows = [["rank", "design", *columns, "status", "score", "mad_percent", "max_abs_percent",
+             "mean_abs_z", "criteria_met", "error"]]
     for position, d in enumerate(ranking, start=1):
         rows.append([str(position) if d.status == DONE else "", str(d.index),
-                     *(_pct(d.thresholds[t]) for t in THRESHOLDS), d.status, _num(d.score),
+                     *_variable_cells(d, names), d.status, _num(d.score),
                      _num(d.mad_percent), _num(d.max_abs_percent), _num(d.mean_abs_z),
+                     ("yes" if d.criteria_met else "no") if d.status == DONE else "",
                      d.error.splitlines()[0][:200] if d.error else ""])
     return rows
 
@@ -94,8 +113,12 @@ def _csv_bytes(rows: list[list[str]]) -> bytes:
 
 
 def _design_summary(d: DesignScore) -> dict[str, Any]:
+    from ratheal.training_data.calibration import THRESHOLDS
+
     return {"design": d.index, "thresholds": d.thresholds,
-            "thresholds_percent": {k: 100.0 * v for k, v in d.thresholds.items()},
+            "thresholds_percent": {k: 100.0 * v for k, v in d.thresholds.items()
+                                   if k in THRESHOLDS},
+            "criteria_met": d.criteria_met, "checks": d.checks,
             "score": d.score, "mad_percent": d.mad_percent,
             "max_abs_percent": d.max_abs_percent,
             "mean_abs_z": None if math.isnan(d.mean_abs_z) else d.mean_abs_z}
@@ -133,6 +156,7 @@ def best_document(result: CalibrationResult) -> dict[str, Any]:
         per_target = [
             {"bodyweight_g": t.scenario.bodyweight_g, "kax_n_per_mm": t.scenario.kax_n_per_mm,
              "gap_mm": t.scenario.gap_mm, "day": t.day, "kc_target": t.kc_mean,
+             "kc_min": t.kc_min, "kc_max": t.kc_max,
              "kc_sd": t.kc_sd, "kc_sim": sim, "diff": diff, "data_row": t.data_row}
             for t, sim, diff in zip(targets.targets, best.kc_sim, best.diff, strict=True)
         ]
@@ -147,12 +171,11 @@ def best_document(result: CalibrationResult) -> dict[str, Any]:
 
 def write_outputs(result: CalibrationResult, folder: Path) -> dict[str, Path]:
     """Write ``designs.csv``, ``ranking.csv`` and ``best.json`` atomically; return their paths."""
-    from ratheal.training_data.calibration import THRESHOLDS
-
     folder.mkdir(parents=True, exist_ok=True)
     by_index = sorted(result.ranking, key=lambda d: d.index)
-    designs = [["design", *(f"{t}_percent" for t in THRESHOLDS)]]
-    designs += [[str(d.index), *(_pct(d.thresholds[t]) for t in THRESHOLDS)] for d in by_index]
+    names, columns = _variable_columns(by_index)
+    designs = [["design", *columns]]
+    designs += [[str(d.index), *_variable_cells(d, names)] for d in by_index]
     files = {"designs": folder / "designs.csv", "ranking": folder / "ranking.csv",
              "best": folder / "best.json"}
     atomic_write_bytes(files["designs"], _csv_bytes(designs))

@@ -1,9 +1,13 @@
 """Calibration targets: in vivo (or simulated) Kc at given days (docs/CALIBRATION.md §5).
 
-A targets file is a CSV with the columns ``bodyweight_g, kax_n_per_mm, gap_mm, day, kc_mean`` and
-optionally ``kc_sd`` (a cell may be empty); other columns (``source``, ``note``) are ignored.
-Each row is one target: the mean Kc (% of intact) measured on ``day`` for the scenario, and its
-SD. Rows of one scenario share the scenario's FE run, so a scenario may have many days.
+A targets file is a CSV with the columns ``bodyweight_g, kax_n_per_mm, gap_mm, day`` and either
+``kc_mean`` (optionally with ``kc_sd``) or an interval ``kc_min`` and/or ``kc_max``; a cell may be
+empty. Each row is one target: the mean Kc (% of intact) measured on ``day`` for the scenario
+and its SD, or the band Kc must lie in (the paper's calibration outcomes are such bands: "≥ 80 %
+and bridged", "14–36 %"). Optional tissue criteria ``gap_bone_min``, ``gap_cartilage_min``,
+``gap_connective_min`` (volume fractions 0–1 of the gap on that day) are checked, not scored.
+Other columns (``source``, ``note``) are ignored. Rows of one scenario share the scenario's FE
+run, so a scenario may have many days.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from ratheal.fe_core.scenario import Scenario
 __all__ = [
     "TARGET_COLUMNS",
     "OPTIONAL_TARGET_COLUMNS",
+    "KC_COLUMN_GROUPS",
+    "GAP_CRITERIA_COLUMNS",
     "Target",
     "TargetSet",
     "read_targets",
@@ -29,9 +35,14 @@ __all__ = [
 ]
 
 #: Required columns of a targets file.
-TARGET_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm", "day", "kc_mean")
+TARGET_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm", "day")
+#: Columns of which a targets file needs at least one: a mean, or an interval bound.
+KC_COLUMN_GROUPS = (("kc_mean",), ("kc_min",), ("kc_max",))
+#: Gap tissue criteria: column → tissue whose gap volume fraction must reach the value.
+GAP_CRITERIA_COLUMNS = {"gap_bone_min": "bone", "gap_cartilage_min": "cartilage",
+                        "gap_connective_min": "connective"}
 #: Optional columns that are read (others are ignored).
-OPTIONAL_TARGET_COLUMNS = ("kc_sd",)
+OPTIONAL_TARGET_COLUMNS = ("kc_mean", "kc_sd", "kc_min", "kc_max", *GAP_CRITERIA_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -43,19 +54,50 @@ class Target:
     scenario : Scenario
     day : float
         Healing day of the measurement (≥ 0).
-    kc_mean : float
-        Target Kc, % of intact (≥ 0).
+    kc_mean : float or None
+        Target Kc, % of intact (≥ 0), or None for an interval target.
     kc_sd : float or None
         SD of the target, % of intact (> 0), or None if not given.
     data_row : int
         1-based data row of the file.
+    kc_min, kc_max : float or None
+        Interval target: Kc must lie in [kc_min, kc_max] (% of intact; either may be None).
+    gap_min : tuple of (str, float)
+        Tissue criteria: (tissue, least gap volume fraction) on ``day``.
     """
 
     scenario: Scenario
     day: float
-    kc_mean: float
+    kc_mean: float | None
     kc_sd: float | None
     data_row: int
+    kc_min: float | None = None
+    kc_max: float | None = None
+    gap_min: tuple[tuple[str, float], ...] = ()
+
+    @property
+    def is_interval(self) -> bool:
+        """Whether the target is a band (``kc_min``/``kc_max``) rather than a mean."""
+        return self.kc_mean is None
+
+    def miss(self, kc_sim: float) -> float:
+        """Signed miss of ``kc_sim``: sim − mean, or the distance outside the band (0 inside;
+        negative below ``kc_min``, positive above ``kc_max``)."""
+        if self.kc_mean is not None:
+            return kc_sim - self.kc_mean
+        if self.kc_min is not None and kc_sim < self.kc_min:
+            return kc_sim - self.kc_min
+        if self.kc_max is not None and kc_sim > self.kc_max:
+            return kc_sim - self.kc_max
+        return 0.0
+
+    def label(self) -> str:
+        """The target as text: ``25 ± 11``, ``14–36``, ``≥ 80``."""
+        if self.kc_mean is not None:
+            return f"{self.kc_mean:g}" + ("" if self.kc_sd is None else f" ± {self.kc_sd:g}")
+        if self.kc_min is not None and self.kc_max is not None:
+            return f"{self.kc_min:g}–{self.kc_max:g}"
+        return f"≥ {self.kc_min:g}" if self.kc_min is not None else f"≤ {self.kc_max:g}"
 
 
 @dataclass(frozen=True)
@@ -92,15 +134,42 @@ class TargetSet:
 
     @classmethod
     def from_rows(cls, rows: list[dict[str, float]]) -> TargetSet:
-        """Targets from dicts with the targets columns (``kc_sd`` optional), e.g. in tests."""
+        """Targets from dicts with the targets columns (optional ones may be missing or None),
+        e.g. in tests."""
         targets = []
         for i, row in enumerate(rows, start=1):
             scenario = Scenario(row["bodyweight_g"], row["kax_n_per_mm"], row["gap_mm"])
-            sd = row.get("kc_sd")
-            targets.append(Target(scenario, float(row["day"]), float(row["kc_mean"]),
-                                  None if sd is None else float(sd), i))
+            values = {c: (None if row.get(c) is None else float(row[c]))
+                      for c in OPTIONAL_TARGET_COLUMNS}
+            targets.append(_target(scenario, float(row["day"]), values, i, "targets"))
         _check_unique(targets, "targets")
         return cls(tuple(targets))
+
+
+def _target(scenario: Scenario, day: float, values: dict[str, float | None], data_row: int,
+            where: str) -> Target:
+    """One checked target from its optional cells (``None`` where empty)."""
+    mean, low, high = values["kc_mean"], values["kc_min"], values["kc_max"]
+    if mean is None and low is None and high is None:
+        raise InputError(f"{where}: data row {data_row} gives neither kc_mean nor kc_min/kc_max")
+    if mean is not None and (low is not None or high is not None):
+        raise InputError(f"{where}: data row {data_row} gives both kc_mean and an interval "
+                         "(kc_min/kc_max): choose one")
+    if low is not None and high is not None and low > high:
+        raise InputError(f"{where}: data row {data_row}: kc_min {low:g} > kc_max {high:g}")
+    if mean is None and values["kc_sd"] is not None:
+        raise InputError(f"{where}: data row {data_row}: kc_sd belongs to kc_mean, not to an "
+                         "interval")
+    gap_min = []
+    for column, tissue in GAP_CRITERIA_COLUMNS.items():
+        value = values[column]
+        if value is None:
+            continue
+        if not 0.0 <= value <= 1.0:
+            raise InputError(f"{where}: data row {data_row}: {column} must lie in 0–1 (a volume "
+                             f"fraction), got {value:g}")
+        gap_min.append((tissue, value))
+    return Target(scenario, day, mean, values["kc_sd"], data_row, low, high, tuple(gap_min))
 
 
 def _check_unique(targets: list[Target], where: str) -> None:
@@ -128,14 +197,19 @@ def read_targets(path: str | os.PathLike[str]) -> TargetSet:
     """
     file = Path(path)
     table = read_csv_rows(file, TARGET_COLUMNS, what="targets file")
+    if not any(c in table.header for group in KC_COLUMN_GROUPS for c in group):
+        raise InputError(f"{file}: header: missing column(s) kc_mean (or an interval: kc_min "
+                         "and/or kc_max); a targets file needs the columns "
+                         f"{', '.join(TARGET_COLUMNS)} and kc_mean or kc_min/kc_max")
     targets = []
     for row in table.rows:
         scenario = Scenario(row.number("bodyweight_g", positive=True),
                             row.number("kax_n_per_mm", positive=True),
                             row.number("gap_mm", positive=True))
-        targets.append(Target(scenario, row.number("day", non_negative=True),
-                              row.number("kc_mean", non_negative=True),
-                              row.optional_number("kc_sd", positive=True), row.data_row))
+        values = {c: row.optional_number(c, positive=c == "kc_sd", non_negative=c != "kc_sd")
+                  for c in OPTIONAL_TARGET_COLUMNS}
+        targets.append(_target(scenario, row.number("day", non_negative=True), values,
+                               row.data_row, str(file)))
     _check_unique(targets, str(file))
     return TargetSet(tuple(targets), str(file), table.sha256)
 
