@@ -82,6 +82,34 @@ def calibrate_command(
                           "'ev_cart_high=-2:-0.5' or 'ed_cart_high=23' (fixed); comma-separated "
                           "or repeated. Defaults bracket the paper's and the sheep values."),
     ] = None,
+    vary: Annotated[
+        list[str] | None,
+        typer.Option("--vary", metavar="SECTION.FIELD=LOW:HIGH",
+                     help="Another calibration variable and its range, in the setting's own "
+                          "units, e.g. 'load.moment_x_bw_mm=25:40', "
+                          "'rules.rate_ramp_fraction=0.1:0.4', "
+                          "'materials.healing_connective.youngs_modulus_mpa=0.01:0.1'; "
+                          "repeatable."),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", metavar="SECTION.FIELD=VALUE",
+                     help="Change a setting of the base model, e.g. "
+                          "'rules.rate_scaling=proportional'; repeatable."),
+    ] = None,
+    rounds: Annotated[
+        int, typer.Option("--rounds", metavar="N",
+                          help="Emulator rounds after the hypercube: a GP of the score places "
+                               "--per-round new designs each round (0: hypercube only).")
+    ] = 0,
+    per_round: Annotated[
+        int, typer.Option("--per-round", metavar="N", help="Designs placed per emulator round.")
+    ] = 4,
+    acquisition: Annotated[
+        str, typer.Option("--acquisition", metavar="ei|mean",
+                          help="Where the emulator places designs: expected improvement (ei) "
+                               "or the lowest emulated score (mean).")
+    ] = "ei",
     store: Annotated[
         Path | None,
         typer.Option("--store", help="Run store folder (default $RATHEAL_CALIBRATION_STORE or "
@@ -110,19 +138,31 @@ def calibrate_command(
                      help="Testing only: dotted name of a simulator instead of the FE model."),
     ] = None,
 ) -> None:
-    """Calibrate the four rat thresholds: Latin hypercube, FE runs, ranking by target fit.
+    """Calibrate the model against target Kc values: Latin hypercube (and emulator rounds),
+    FE runs, ranking by target fit.
 
-    Every design × target scenario is one FE run, stored at once: rerun the same command to
-    resume. Writes ranking.csv, best.json and designs.csv.
+    The variables are the four rat thresholds (--ranges) and any other numeric setting
+    (--vary); targets are a mean ± SD or a band with optional gap tissue criteria. Every
+    design × target scenario is one FE run, stored at once: rerun the same command to resume.
+    Writes ranking.csv, best.json and designs.csv.
 
     Exit code 1 if a run failed (the files are still written).
 
     Example: ratheal calibrate --targets examples/calibration_targets.csv --designs 600 -j 2
+
+    Example: ratheal calibrate --targets examples/calibration_targets_paper.csv
+    --set rules.rate_scaling=proportional --vary load.moment_x_bw_mm=28:38 --designs 24
+    --rounds 3 --per-round 4 --resolution coarse -j 2
     """
     from joblib import cpu_count
 
     from ratheal.fe_core.errors import InputError, RathealError
     from ratheal.training_data.calibration import DEFAULT_SEED, parse_ranges, run_calibration
+    from ratheal.training_data.calibration_variables import (
+        parse_assignments,
+        parse_variable_ranges,
+        with_settings,
+    )
     from ratheal.training_data.simulators import DEFAULT_SIMULATOR
     from ratheal.training_data.targets import read_targets
 
@@ -140,15 +180,27 @@ def calibrate_command(
         raise InputError(f"--backend must be loky or dask, got {backend!r}")
     if scheduler is not None and backend != "dask":
         raise InputError("--scheduler needs --backend dask")
+    if rounds < 0 or per_round < 1:
+        raise InputError("--rounds must be >= 0 and --per-round >= 1")
+    if acquisition not in ("ei", "mean"):
+        raise InputError(f"--acquisition must be ei or mean, got {acquisition!r}")
     target_set = read_targets(targets)
-    bounds = parse_ranges(ranges)
     settings = _base_settings(resolution, days, target_set.last_day)
-    result = run_calibration(
-        target_set, designs, bounds, DEFAULT_SEED if seed is None else seed, settings,
-        store_dir=store, out_dir=out, jobs=jobs if jobs is not None else cpu_count(),
-        backend=backend, scheduler=scheduler, simulator=simulator or DEFAULT_SIMULATOR,
-        retry_failed=retry_failed, progress=not quiet,
-    )
+    settings = with_settings(settings, parse_assignments(settings, set_ or []))
+    bounds = {**parse_ranges(ranges), **parse_variable_ranges(settings, vary or [])}
+    options = dict(
+        settings=settings, store_dir=store, out_dir=out,
+        jobs=jobs if jobs is not None else cpu_count(), backend=backend, scheduler=scheduler,
+        simulator=simulator or DEFAULT_SIMULATOR, retry_failed=retry_failed,
+        progress=not quiet)
+    chosen_seed = DEFAULT_SEED if seed is None else seed
+    if rounds:
+        from ratheal.surrogate.calibration_search import run_guided_calibration
+
+        result = run_guided_calibration(target_set, designs, bounds, rounds, per_round,
+                                        seed=chosen_seed, acquisition=acquisition, **options)
+    else:
+        result = run_calibration(target_set, designs, bounds, chosen_seed, **options)
     if output_format == "table":
         typer.echo(_table(result, designs, target_set, top))
     else:
@@ -204,25 +256,34 @@ def _ranking_dicts(result: CalibrationResult, top: int) -> list[dict[str, Any]]:
 
 def _table(result: CalibrationResult, designs: int, target_set: TargetSet, top: int) -> str:
     """The table output."""
-    from ratheal.training_data.calibration import THRESHOLDS
+    from ratheal.training_data.calibration import THRESHOLDS, design_variables
 
     info = result.info
+    names = design_variables(result.ranking[0].thresholds) if result.ranking else THRESHOLDS
     scored = sum(1 for d in result.ranking if d.status == "done")
     lines = [
         f"calibration {info['tag']}: {designs} designs × {len(target_set.scenarios)} scenarios "
         f"= {info['runs_total']} runs ({info['runs_skipped']} already stored, "
         f"{info['runs_ran_done']} done and {info['runs_ran_failed']} failed now; "
         f"{info['wall_seconds']:.1f} s); {len(target_set)} targets; {scored} designs scored",
-        "score = weighted mean |Kc_sim − Kc_target| (% of intact), weights 1/SD",
-        f"{'rank':>4} {'design':>6} " + " ".join(f"{t:>13}" for t in THRESHOLDS)
-        + f" {'score':>8} {'MAD %':>7} {'max %':>7}",
+        "score = weighted mean |Kc_sim − Kc_target| (% of intact; for a band target the "
+        "shortfall outside it), weights 1/SD",
+        f"{'rank':>4} {'design':>6} " + " ".join(f"{_short(t):>13}" for t in names)
+        + f" {'score':>8} {'MAD %':>7} {'max %':>7} {'criteria':>8}",
     ]
     for position, d in enumerate(result.ranking[:max(0, top)], start=1):
         if d.status != "done":
             break
-        values = " ".join(f"{100 * d.thresholds[t]:>12.3f}%" for t in THRESHOLDS)
+        values = " ".join(f"{100 * d.thresholds[t]:>12.3f}%" if t in THRESHOLDS
+                          else f"{d.thresholds[t]:>13.4g}" for t in names)
         lines.append(f"{position:>4} {d.index:>6} {values} {_fmt(d.score):>8} "
-                     f"{_fmt(d.mad_percent):>7} {_fmt(d.max_abs_percent):>7}")
+                     f"{_fmt(d.mad_percent):>7} {_fmt(d.max_abs_percent):>7} "
+                     f"{'met' if d.criteria_met else 'missed':>8}")
     for name, path in result.files.items():
         lines.append(f"{name}: {path}")
     return "\n".join(lines)
+
+
+def _short(name: str) -> str:
+    """Last part of a setting path, at most 13 characters, for table headers."""
+    return name.rsplit(".", 1)[-1][:13]

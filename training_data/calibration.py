@@ -299,7 +299,7 @@ def _target_checks(target: Any, kc_sim: float, days: np.ndarray,
     checks = []
     if target.is_interval:
         checks.append({"target": where, "what": "Kc %", "required": target.label(),
-                       "simulated": kc_sim, "met": target.miss(kc_sim) == 0.0})
+                       "simulated": float(kc_sim), "met": bool(target.miss(kc_sim) == 0.0)})
     for tissue, least in target.gap_min:
         if gap_fractions is None or target.scenario not in gap_fractions:
             raise RathealError(f"the tissue criterion gap {tissue} of {where} needs the gap "
@@ -307,7 +307,7 @@ def _target_checks(target: Any, kc_sim: float, days: np.ndarray,
         daily = np.asarray(gap_fractions[target.scenario][tissue], dtype=float)
         value = float(np.interp(target.day, days[:daily.size], daily))
         checks.append({"target": where, "what": f"gap {tissue} fraction",
-                       "required": f"≥ {least:g}", "simulated": value, "met": value >= least})
+                       "required": f"≥ {least:g}", "simulated": value, "met": bool(value >= least)})
     return checks
 
 
