@@ -27,7 +27,7 @@ from ratheal.training_data.calibration_variables import (
     parse_variable_ranges,
     with_setting,
 )
-from ratheal.training_data.targets import TargetSet, read_targets
+from ratheal.training_data.targets import read_targets
 
 app_module.load_commands()
 runner = CliRunner()
