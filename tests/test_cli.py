@@ -277,6 +277,8 @@ COMMANDS = _commands(typer.main.get_command(APP))
 #: Commands of issue 7 (calibration, sensitivity, study comparison), written alongside this
 #: issue and covered by their own tests; their JSON shapes are documented with them.
 OTHER_ISSUE = {"calibrate", "sensitivity", "compare", "heal-map"}
+#: Commands that print no results (`serve` answers over HTTP; its JSON is in docs/SERVE.md).
+NO_RESULTS = {"serve"}
 
 
 def test_every_command_is_documented_tested_and_has_format_and_an_example():
@@ -288,6 +290,8 @@ def test_every_command_is_documented_tested_and_has_format_and_an_example():
         result = runner.invoke(APP, [*name.split(), "--help"], terminal_width=200)
         assert result.exit_code == 0, name
         assert "Example:" in result.stdout, f"`ratheal {name} --help` has no example"
+        if name in NO_RESULTS:
+            continue
         assert "--format" in {o for p in command.params for o in p.opts}, name
         if name not in OTHER_ISSUE:
             assert name in SHAPES, f"`ratheal {name}` has no JSON shape in docs/CLI.md"

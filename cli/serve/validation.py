@@ -28,7 +28,7 @@ __all__ = [
 PARAMETERS = {"bodyweight": "bodyweight_g", "kax": "kax_n_per_mm", "gap": "gap_mm"}
 #: Most scenarios one ``POST /v1/predict`` may hold.
 MAX_SCENARIOS = 20_000
-#: Largest request body accepted (bytes); 20,000 scenarios take about 1.2 MB.
+#: Largest request body accepted (bytes); 20,000 scenarios take about 1.8 MB.
 MAX_BODY_BYTES = 4 * 1024 * 1024
 #: Most curve points (scenarios × days) one request may ask for (bounds the answer's size).
 MAX_CURVE_POINTS = 2_000_000
