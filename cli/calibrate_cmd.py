@@ -152,7 +152,7 @@ def calibrate_command(
 
     Example: ratheal calibrate --targets examples/calibration_targets_paper.csv
     --set rules.rate_scaling=proportional --vary load.moment_x_bw_mm=28:38 --designs 24
-    --rounds 3 --per-round 4 --resolution coarse -j 2
+    --rounds 3 --per-round=4 --resolution coarse -j 2
     """
     from joblib import cpu_count
 
