@@ -159,6 +159,13 @@ def test_nan_in_a_batch_is_refused(server):
         "message": "scenarios[0].kax must be a finite number, got 'nan'"}
 
 
+def test_numbers_given_as_text_are_read_as_the_query_string_is(server):
+    status, _, data = post_json(server, {"scenarios": [{"bodyweight": "400", "kax": 30,
+                                                        "gap": "1"}], "days": [0, 35]})
+    _, _, single = get_json(server, f"/v1/predict?{SCENARIO}&days=0,35")
+    assert status == 200 and data["answers"][0]["kc_mean"] == pytest.approx(single["kc_mean"])
+
+
 def test_too_large_requests_are_413(server):
     got, _, data = post_json(server, {"scenarios": _scenarios(MAX_SCENARIOS + 1)})
     assert got == 413 and data["error"]["rule"] == "too_large"
@@ -298,6 +305,18 @@ def test_page_outside_the_range_shows_the_warning(server):
 def test_page_with_bad_input_shows_the_error(server):
     status, _, body = fetch(server.url + "/?bodyweight=heavy&kax=30&gap=1")
     assert status == 400 and "bodyweight must be a number, got &#x27;heavy&#x27;" in body.decode()
+
+
+@pytest.mark.parametrize(("days", "plotted"), [("84,0,7", 3), ("5", 1), ("1e300", 0)])
+def test_page_plots_odd_days_or_says_it_cannot(server, days, plotted):
+    status, _, body = fetch(server.url + f"/?{SCENARIO}&days={days}")
+    html = body.decode()
+    assert status == 200
+    if plotted:
+        points = re.search(r'id="kc-mean"[^>]*points="([^"]+)"', html).group(1).split()
+        assert len(points) == plotted
+    else:  # the band is not finite that far out: no plot, but an answer
+        assert "No finite curve to plot" in html and 'id="t-heal"' in html
 
 
 def test_the_server_is_still_up_after_all_that(server):

@@ -49,12 +49,18 @@ def _tick_step(span: float, target: int = 8) -> float:
 
 def svg_plot(p: Prediction) -> str:
     """Kc(t) of a one-scenario prediction as an SVG: band, mean, 90 % line, t_heal."""
-    days = [float(d) for d in p.days]
-    mean, lower, upper = ([float(v) for v in c] for c in (p.kc_mean, p.kc_lower, p.kc_upper))
+    rows = [(float(d), float(m), float(lo), float(hi))
+            for d, m, lo, hi in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper, strict=True)
+            if all(math.isfinite(float(v)) for v in (d, m, lo, hi))]
+    if not rows:
+        return '<p id="kc-plot-missing">No finite curve to plot for these days.</p>'
+    rows.sort()
+    days, mean, lower, upper = (list(c) for c in zip(*rows, strict=True))
     heal = 90.0
-    x0, x1 = min(days), max(days)
-    if x1 <= x0:
-        x1 = x0 + 1.0
+    x0, x1 = days[0], days[-1]
+    if not x1 - x0 > 0:  # one day (or days too far out to tell apart): widen the axis
+        pad = max(1.0, abs(x0) * 1e-6)
+        x0, x1 = x0 - pad, x1 + pad
     y1 = max(120.0, 20.0 * math.ceil(max(upper + [heal]) / 20.0))
     left, right, top, bottom = (_MARGIN[k] for k in ("left", "right", "top", "bottom"))
     w, h = PLOT_WIDTH_PX - left - right, PLOT_HEIGHT_PX - top - bottom

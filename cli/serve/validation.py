@@ -158,8 +158,8 @@ def _batch_days(value: Any) -> np.ndarray:
 def _column(scenarios: list[Any], field: str) -> np.ndarray:
     """One input of every scenario as an array; the first bad value raises :class:`BadRequest`.
 
-    Numbers are checked together; the per-value check (and its wording) runs only when one is
-    not a finite number > 0.
+    JSON numbers are checked together; otherwise (e.g. a number given as text, as the query
+    string gives it) each value is checked on its own, with the CLI's wording.
     """
     values = [s.get(field) for s in scenarios]
     if all(type(v) is float or type(v) is int for v in values):
@@ -168,10 +168,8 @@ def _column(scenarios: list[Any], field: str) -> np.ndarray:
         if not bad.any():
             return arr
         first = int(np.flatnonzero(bad)[0])
-    else:
-        first = next(i for i, v in enumerate(values) if type(v) not in (float, int))
-    _positive(f"scenarios[{first}].{field}", values[first])
-    raise AssertionError("unreachable: the value above is refused")  # pragma: no cover
+        _positive(f"scenarios[{first}].{field}", values[first])  # raises, with the wording
+    return np.array([_positive(f"scenarios[{i}].{field}", v) for i, v in enumerate(values)])
 
 
 def batch_from_body(body: Any) -> Batch:
