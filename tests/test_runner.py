@@ -16,7 +16,7 @@ import pytest
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
-from ratheal.training_data import runner as runner_module
+from ratheal.training_data import batch as batch_module
 from ratheal.training_data.designs import Design, validation_design
 from ratheal.training_data.provenance import model_version
 from ratheal.training_data.runner import design_keys, grid_status, run_design
@@ -143,7 +143,7 @@ def test_missing_fe_simulator_writes_nothing(tmp_path: Path, monkeypatch) -> Non
     def missing():
         raise ImportError("ratheal.fe_core.simulate does not exist (yet)")
 
-    monkeypatch.setattr(runner_module, "real_simulator", missing)
+    monkeypatch.setattr(batch_module, "real_simulator", missing)
     with pytest.raises(RathealError, match="FE simulator is not available"):
         run_design(DESIGN, SETTINGS, store_dir=tmp_path / "store", progress=False)
     assert not (tmp_path / "store").exists()
@@ -228,7 +228,7 @@ def test_spread_order_is_a_permutation_that_covers_the_corners_first():
     from itertools import product
 
     from ratheal.fe_core.scenario import Scenario
-    from ratheal.training_data.runner import spread_order
+    from ratheal.training_data.batch import spread_order
 
     grid = [(f"k{i}", Scenario(bw, k, g)) for i, (bw, k, g) in enumerate(
         product((250.0, 400.0, 550.0), (10.0, 34.5, 119.0), (0.5, 1.25, 2.0)))]

@@ -1,4 +1,8 @@
-"""Ranking of threshold designs and the calibration's files (``ranking.csv``, ``best.json``).
+"""Scoring and ranking of calibration designs, the calibration's result and its files.
+
+:func:`score_curves` scores one design against the targets, :func:`rank` orders the designs
+(:class:`DesignScore`), :class:`CalibrationResult` is what :func:`.calibration.run_calibration`
+returns.
 
 Files written by :func:`write_outputs` into the calibration's folder:
 
@@ -19,21 +23,185 @@ import io
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from ratheal.fe_core.settings import settings_hash, settings_to_dict
+import numpy as np
+
+from ratheal.fe_core.errors import RathealError
+from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
 from ratheal.training_data.runs import atomic_write_bytes
-from ratheal.training_data.targets import TargetSet
+from ratheal.training_data.targets import TargetSet, target_weights
+from ratheal.training_data.thresholds import THRESHOLDS, design_settings, design_variables
 from ratheal.training_data.worker import DONE, FAILED
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ratheal.training_data.calibration import CalibrationResult, DesignScore
-
-__all__ = ["rank", "write_outputs", "ranking_rows", "RUNNERS_UP"]
+__all__ = [
+    "RUNNERS_UP",
+    "CalibrationResult",
+    "DesignScore",
+    "best_document",
+    "rank",
+    "ranking_rows",
+    "score_curves",
+    "write_outputs",
+]
 
 #: Designs after the best one listed in ``best.json``.
 RUNNERS_UP = 5
+
+
+@dataclass(frozen=True)
+class DesignScore:
+    """One threshold design and how well it fits.
+
+    Attributes
+    ----------
+    index : int
+        0-based position in the Latin hypercube.
+    thresholds : dict of str to float
+        The four thresholds (fractions).
+    status : str
+        ``"done"`` (all runs stored and scored), ``"failed"`` (a run failed) or ``"pending"``.
+    score, mad_percent, max_abs_percent, mean_abs_z : float
+        See :func:`score_curves` (NaN unless ``status == "done"``).
+    kc_sim, diff : list of float
+        Simulated Kc and difference per target (empty unless done).
+    run_keys : list of str
+        One per target scenario.
+    error : str
+        First error of a failed design.
+    criteria_met : bool
+        Every interval target and tissue criterion holds (False unless done).
+    checks : list of dict
+        The pass/fail checks of :func:`score_curves`.
+    """
+
+    index: int
+    thresholds: dict[str, float]
+    status: str
+    score: float = math.nan
+    mad_percent: float = math.nan
+    max_abs_percent: float = math.nan
+    mean_abs_z: float = math.nan
+    kc_sim: list[float] = field(default_factory=list)
+    diff: list[float] = field(default_factory=list)
+    run_keys: list[str] = field(default_factory=list)
+    error: str = ""
+    criteria_met: bool = False
+    checks: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What :func:`run_calibration` found and wrote.
+
+    Attributes
+    ----------
+    ranking : list of DesignScore
+        Scored designs best first, then failed and pending ones (by index).
+    targets : TargetSet
+    settings : ModelSettings
+        The base settings (thresholds of each design replace its four rule fields).
+    info : dict
+        Seed, ranges, counts, timings and provenance (written into ``best.json``).
+    files : dict of str to Path
+        ``ranking`` (CSV), ``best`` (JSON), ``designs`` (CSV).
+    """
+
+    ranking: list[DesignScore]
+    targets: TargetSet
+    settings: ModelSettings
+    info: dict[str, Any]
+    files: dict[str, Path]
+
+    @property
+    def best(self) -> DesignScore | None:
+        """The best scored design, or None if none is scored."""
+        first = self.ranking[0] if self.ranking else None
+        return first if first is not None and first.status == DONE else None
+
+    @property
+    def failed(self) -> int:
+        """Number of designs with a failed run."""
+        return sum(1 for d in self.ranking if d.status == FAILED)
+
+
+def score_curves(
+    targets: TargetSet,
+    curves: Mapping[Any, tuple[Sequence[float], Sequence[float]]],
+    gap_fractions: Mapping[Any, Mapping[str, Sequence[float]]] | None = None,
+) -> dict[str, Any]:
+    """Score one design: how far its simulated Kc is from the targets.
+
+    Parameters
+    ----------
+    targets : TargetSet
+    curves : mapping
+        ``{scenario: (days, kc_percent)}`` of the design's runs; Kc on a target day between
+        simulated days is interpolated linearly.
+    gap_fractions : mapping, optional
+        ``{scenario: {tissue: daily gap volume fractions}}``, needed for targets with tissue
+        criteria (interpolated like Kc).
+
+    Returns
+    -------
+    dict
+        ``score`` Σ wᵢ|Δᵢ| / Σ wᵢ with wᵢ = 1/SD (% of intact; the plain mean absolute
+        difference when no SD is given), where Δᵢ is sim − mean for a mean target and the
+        shortfall outside the band for an interval target (the paper's "mean shortfall");
+        ``mad_percent`` (unweighted mean |Δ|); ``max_abs_percent``; ``mean_abs_z`` (mean |Δ|/SD
+        over targets with an SD, NaN if none); ``kc_sim`` and ``diff`` (Δ) per target;
+        ``criteria_met`` (every band holds and every tissue criterion is met) and ``checks``
+        (one per interval bound and tissue criterion: what, required, simulated, met).
+    """
+    weights = target_weights(targets)
+    sim = np.empty(len(targets))
+    checks: list[dict[str, Any]] = []
+    for i, target in enumerate(targets.targets):
+        days, kc = curves[target.scenario]
+        days_arr = np.asarray(days, dtype=float)
+        if target.day > days_arr[-1] + 1e-9:
+            raise RathealError(f"target day {target.day:g} lies after the simulated "
+                               f"{days_arr[-1]:g} days")
+        sim[i] = float(np.interp(target.day, days_arr, np.asarray(kc, dtype=float)))
+        checks.extend(_target_checks(target, sim[i], days_arr, gap_fractions))
+    diff = np.array([t.miss(k) for t, k in zip(targets.targets, sim, strict=True)])
+    sds = np.array([np.nan if t.kc_sd is None else t.kc_sd for t in targets.targets])
+    with np.errstate(invalid="ignore"):
+        z = np.abs(diff) / sds
+    return {
+        "score": float(np.sum(weights * np.abs(diff)) / np.sum(weights)),
+        "mad_percent": float(np.mean(np.abs(diff))),
+        "max_abs_percent": float(np.max(np.abs(diff))),
+        "mean_abs_z": float(np.nanmean(z)) if np.isfinite(z).any() else math.nan,
+        "kc_sim": sim.tolist(),
+        "diff": diff.tolist(),
+        "criteria_met": all(c["met"] for c in checks),
+        "checks": checks,
+    }
+
+
+def _target_checks(target: Any, kc_sim: float, days: np.ndarray,
+                   gap_fractions: Mapping[Any, Mapping[str, Sequence[float]]] | None
+                   ) -> list[dict[str, Any]]:
+    """The pass/fail checks of one target: its band and its gap tissue criteria."""
+    where = (f"{target.scenario.bodyweight_g:g} g, {target.scenario.kax_n_per_mm:g} N/mm, "
+             f"{target.scenario.gap_mm:g} mm, day {target.day:g}")
+    checks = []
+    if target.is_interval:
+        checks.append({"target": where, "what": "Kc %", "required": target.label(),
+                       "simulated": float(kc_sim), "met": bool(target.miss(kc_sim) == 0.0)})
+    for tissue, least in target.gap_min:
+        if gap_fractions is None or target.scenario not in gap_fractions:
+            raise RathealError(f"the tissue criterion gap {tissue} of {where} needs the gap "
+                               "fractions of the run")
+        daily = np.asarray(gap_fractions[target.scenario][tissue], dtype=float)
+        value = float(np.interp(target.day, days[:daily.size], daily))
+        checks.append({"target": where, "what": f"gap {tissue} fraction",
+                       "required": f"≥ {least:g}", "simulated": value, "met": bool(value >= least)})
+    return checks
+
 
 
 def rank(
@@ -46,8 +214,6 @@ def rank(
 
     Designs with a failed run come next, then designs with runs still missing (by index).
     """
-    from ratheal.training_data.calibration import DesignScore, score_curves
-
     scored, failed, pending = [], [], []
     for index, (thresholds, row) in enumerate(zip(designs, keys, strict=True)):
         found = [records.get(k) for k in row]
@@ -79,15 +245,11 @@ def _num(value: float, spec: str = ".4f") -> str:
 
 def _variable_columns(ranking: Sequence[DesignScore]) -> tuple[list[str], list[str]]:
     """The design variables and their column names: thresholds in %, others in their units."""
-    from ratheal.training_data.calibration import THRESHOLDS, design_variables
-
     names = design_variables(ranking[0].thresholds) if ranking else list(THRESHOLDS)
     return names, [f"{n}_percent" if n in THRESHOLDS else n for n in names]
 
 
 def _variable_cells(d: DesignScore, names: Sequence[str]) -> list[str]:
-    from ratheal.training_data.calibration import THRESHOLDS
-
     return [_pct(d.thresholds[n]) if n in THRESHOLDS else f"{d.thresholds[n]:.7g}"
             for n in names]
 
@@ -113,8 +275,6 @@ def _csv_bytes(rows: list[list[str]]) -> bytes:
 
 
 def _design_summary(d: DesignScore) -> dict[str, Any]:
-    from ratheal.training_data.calibration import THRESHOLDS
-
     return {"design": d.index, "thresholds": d.thresholds,
             "thresholds_percent": {k: 100.0 * v for k, v in d.thresholds.items()
                                    if k in THRESHOLDS},
@@ -136,8 +296,6 @@ def _clean(value: Any) -> Any:
 
 def best_document(result: CalibrationResult) -> dict[str, Any]:
     """The content of ``best.json``."""
-    from ratheal.training_data.calibration import design_settings
-
     targets = result.targets
     best = result.best
     doc: dict[str, Any] = {

@@ -11,33 +11,31 @@ rewritten from the stored records (:func:`~ratheal.training_data.store.consolida
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ratheal.fe_core.errors import InputError, RathealError
-from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
+from ratheal.fe_core.errors import InputError
+from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings
-from ratheal.training_data.designs import Design, resolve_design
-from ratheal.training_data.progress import Progress
-from ratheal.training_data.provenance import code_revision, model_version, run_key
-from ratheal.training_data.runs import RunStore
-from ratheal.training_data.simulators import (
-    DEFAULT_SIMULATOR,
-    Simulator,
-    real_simulator,
-    resolve_simulator,
-    simulator_name,
+from ratheal.training_data.batch import (
+    BACKENDS,
+    BatchCounts,
+    check_run_options,
+    run_into_store,
 )
+from ratheal.training_data.designs import Design, resolve_design
+from ratheal.training_data.provenance import model_version, run_key
+from ratheal.training_data.runs import RunStore
+from ratheal.training_data.simulators import DEFAULT_SIMULATOR, Simulator, simulator_name
 from ratheal.training_data.store import build_table, consolidate, default_store_dir, table_path
-from ratheal.training_data.worker import DONE, FAILED, RunTask
+from ratheal.training_data.worker import DONE
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -52,9 +50,6 @@ __all__ = [
     "grid_status",
     "run_design",
 ]
-
-#: Execution backends of :func:`run_design`.
-BACKENDS = ("loky", "dask")
 
 DesignLike = Design | Sequence[Scenario] | str | os.PathLike[str]
 
@@ -209,59 +204,6 @@ def design_table(
     return build_table([(i, found[k]) for i, k in enumerate(keys) if k in found])
 
 
-def _check_simulator(simulator: str | Simulator) -> None:
-    """Fail before anything is written if the simulator cannot be loaded."""
-    if simulator_name(simulator) == DEFAULT_SIMULATOR:
-        try:
-            real_simulator()
-        except ImportError as exc:
-            raise RathealError(
-                f"the FE simulator is not available ({exc}); nothing was run"
-            ) from None
-        return
-    try:
-        resolve_simulator(simulator)
-    except (ImportError, AttributeError, TypeError) as exc:
-        raise InputError(f"cannot load simulator {simulator!r}: {exc}") from None
-
-
-def _execute(
-    tasks: list[RunTask], backend: str, workers: int, threads: int, scheduler: str | None
-) -> Iterator[dict[str, Any]]:
-    if backend == "dask":
-        from ratheal.training_data.dask_backend import run_dask
-
-        return run_dask(tasks, jobs=workers, threads=threads, scheduler=scheduler)
-    from ratheal.training_data.loky_backend import run_loky
-
-    return run_loky(tasks, jobs=workers, threads=threads)
-
-
-def spread_order(items: list[tuple[str, Scenario]]) -> list[tuple[str, Scenario]]:
-    """The runs in a space-filling order: greedy farthest point in (BW, log Kax, gap) scaled
-    to the validity range, starting nearest the centre. The order does not change any result;
-    it makes a partly finished grid (hours of FE runs, often stopped and resumed) cover the
-    whole range early instead of one corner."""
-    if len(items) < 3:
-        return list(items)
-    (lo_bw, hi_bw), (lo_k, hi_k), (lo_g, hi_g) = (
-        VALIDITY_RANGE[name] for name in ("bodyweight_g", "kax_n_per_mm", "gap_mm"))
-    points = np.array([
-        [(s.bodyweight_g - lo_bw) / (hi_bw - lo_bw),
-         np.log(s.kax_n_per_mm / lo_k) / np.log(hi_k / lo_k),
-         (s.gap_mm - lo_g) / (hi_g - lo_g)]
-        for _, s in items
-    ])
-    order = [int(np.argmin(np.linalg.norm(points - 0.5, axis=1)))]
-    distance = np.linalg.norm(points - points[order[0]], axis=1)
-    for _ in range(len(items) - 1):
-        distance[order] = -1.0
-        nxt = int(np.argmax(distance))  # first maximum: deterministic
-        order.append(nxt)
-        distance = np.minimum(distance, np.linalg.norm(points - points[nxt], axis=1))
-    return [items[i] for i in order]
-
-
 def run_design(
     design: DesignLike,
     settings: ModelSettings | None = None,
@@ -322,70 +264,31 @@ def run_design(
     ...     "validation", store_dir="/tmp/store", jobs=2, simulator=SigmoidTestSimulator()
     ... )
     """
-    from joblib import cpu_count
-
     t_start = time.perf_counter()
-    if backend not in BACKENDS:
-        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
-        raise InputError(f"jobs must be an integer >= 1, got {jobs!r}")
-    if scheduler is not None and backend != "dask":
-        raise InputError("a scheduler address needs backend='dask'")
-    if threads_per_worker is not None and threads_per_worker < 1:
-        raise InputError(f"threads_per_worker must be >= 1, got {threads_per_worker!r}")
+    check_run_options(jobs, backend, scheduler, threads_per_worker)
     design = as_design(design)
     settings = settings if settings is not None else ModelSettings()
     keys = design_keys(design, settings, simulator)
-    _check_simulator(simulator)
     store = RunStore(store_dir if store_dir is not None else default_store_dir())
     version = model_version()
     name = simulator_name(simulator)
-    revision = code_revision()
 
-    with store.lock():
-        store.remove_stale_temporaries()
-        stored = store.read_many(keys)
-        todo = spread_order([
-            (key, scenario)
-            for key, scenario in zip(keys, design.scenarios, strict=True)
-            if key not in stored or (retry_failed and stored[key]["status"] != DONE)
-        ])
-        workers = max(1, min(jobs, len(todo)))
-        if threads_per_worker is not None:
-            threads = threads_per_worker
-        elif backend == "dask" and scheduler is not None:
-            threads = 1
-        else:
-            threads = max(1, cpu_count() // workers)
-        tasks = [
-            RunTask(key, scenario, settings, simulator, name, version, revision, threads)
-            for key, scenario in todo
-        ]
-        bar = Progress(
-            len(keys), skipped=len(keys) - len(todo), label=f"grid {design.name}", enabled=progress
-        )
-        pending = {task.run_key for task in tasks}
-        ran = {DONE: 0, FAILED: 0}
-        try:
-            if tasks:
-                results = _execute(tasks, backend, workers, threads, scheduler)
-                with contextlib.closing(results):
-                    for record in results:
-                        if record.get("run_key") not in pending:
-                            raise RathealError(f"unexpected record {record.get('run_key')!r}")
-                        pending.discard(record["run_key"])
-                        store.write(record)
-                        ran[DONE if record["status"] == DONE else FAILED] += 1
-                        bar.update(record["status"])
-        finally:
-            bar.close()
-            if write_table and any(store.path(key).exists() for key in keys):
-                consolidate(store.root, design, keys, settings, version, name)
-        status = _status(store, design, keys)
+    def finish(counts: BatchCounts) -> GridStatus:
+        if write_table and any(store.path(key).exists() for key in keys):
+            consolidate(store.root, design, keys, settings, version, name)
+        return _status(store, design, keys)
+
+    runs = [(key, scenario, settings) for key, scenario in zip(keys, design.scenarios,
+                                                                 strict=True)]
+    counts, status = run_into_store(
+        store, runs, finish, simulator, jobs=jobs, backend=backend, scheduler=scheduler,
+        threads_per_worker=threads_per_worker, retry_failed=retry_failed, progress=progress,
+        label=f"grid {design.name}", spread=True,
+    )
     return RunSummary(
         status=status,
-        skipped=len(keys) - len(tasks),
-        ran_done=ran[DONE],
-        ran_failed=ran[FAILED],
+        skipped=counts.skipped,
+        ran_done=counts.ran_done,
+        ran_failed=counts.ran_failed,
         wall_seconds=time.perf_counter() - t_start,
     )
