@@ -57,6 +57,13 @@ def calibrate_command(
         int, typer.Option("--designs", metavar="N",
                           help="Threshold designs in the Latin hypercube (the paper used 600).")
     ] = 600,
+    designs_from: Annotated[
+        Path | None,
+        typer.Option("--designs-from", metavar="FILE.csv",
+                     help="Run the designs of an earlier calibration's ranking.csv (best "
+                          "first; at most --designs of them) or designs.csv instead of a "
+                          "hypercube, e.g. to confirm the best ones at a finer mesh."),
+    ] = None,
     jobs: Annotated[
         int | None,
         typer.Option("--jobs", "-j", help="Worker processes (default: the number of cores)."),
@@ -194,7 +201,18 @@ def calibrate_command(
         simulator=simulator or DEFAULT_SIMULATOR, retry_failed=retry_failed,
         progress=not quiet)
     chosen_seed = DEFAULT_SEED if seed is None else seed
-    if rounds:
+    if designs_from is not None:
+        from ratheal.training_data.calibration_output import read_designs
+
+        if rounds:
+            raise InputError("--designs-from runs the given designs: it takes no --rounds")
+        chosen = read_designs(designs_from, designs)
+        for name in chosen[0]:
+            values = [d[name] for d in chosen]
+            bounds[name] = (min(values), max(values))
+        result = run_calibration(target_set, len(chosen), bounds, chosen_seed,
+                                 designs=chosen, **options)
+    elif rounds:
         from ratheal.surrogate.calibration_search import run_guided_calibration
 
         result = run_guided_calibration(target_set, designs, bounds, rounds, per_round,

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ratheal.fe_core.errors import InputError
+from ratheal.training_data.thresholds import DESIGN_DIGITS
 
 __all__ = ["ACQUISITIONS", "propose_designs", "run_guided_calibration"]
 
@@ -35,8 +36,6 @@ __all__ = ["ACQUISITIONS", "propose_designs", "run_guided_calibration"]
 ACQUISITIONS = ("ei", "mean")
 #: Candidates evaluated per proposed design.
 CANDIDATES_PER_DIMENSION = 1024
-#: Digits kept of each proposed value (as the hypercube's designs).
-_DIGITS = 7
 
 
 def _unit(designs: Sequence[Mapping[str, float]], free: list[str],
@@ -151,7 +150,7 @@ def propose_designs(
         design = {name: float(low) for name, (low, _) in bounds.items()}
         for name, u in zip(free, point, strict=True):
             low, high = bounds[name]
-            design[name] = round(low + float(u) * (high - low), _DIGITS)
+            design[name] = round(low + float(u) * (high - low), DESIGN_DIGITS)
         out.append(design)
         info["proposals"].append({"emulated_score": float(mean[0]), "emulated_sd": float(sd[0]),
                                   "acquisition_value": float(value[pick])})

@@ -198,3 +198,13 @@ def test_guided_calibrate_command_varies_the_moment_and_resumes(tmp_path):
     again = runner.invoke(app_module.app, args)
     assert json.loads(again.stdout)["runs"]["runs_skipped"] == 20
     assert math.isfinite(best["best"]["score"])
+    # the best two designs of the ranking run again from the file: the same runs (keys), found
+    confirm = [*args[:args.index("--rounds")], "--format", "json", "--designs-from",
+               str(tmp_path / "out" / "ranking.csv"), "--designs", "2", "--out",
+               str(tmp_path / "confirm")]
+    result = runner.invoke(app_module.app, confirm)
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["runs"] == {"runs_total": 4, "runs_skipped": 4, "runs_ran_done": 0,
+                            "runs_ran_failed": 0}
+    assert data["best"]["thresholds"] == pytest.approx(best["best"]["thresholds"], rel=1e-6)

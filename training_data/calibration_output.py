@@ -29,11 +29,16 @@ from typing import Any
 
 import numpy as np
 
-from ratheal.fe_core.errors import RathealError
+from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
 from ratheal.training_data.runs import atomic_write_bytes
 from ratheal.training_data.targets import TargetSet, target_weights
-from ratheal.training_data.thresholds import THRESHOLDS, design_settings, design_variables
+from ratheal.training_data.thresholds import (
+    DESIGN_DIGITS,
+    THRESHOLDS,
+    design_settings,
+    design_variables,
+)
 from ratheal.training_data.worker import DONE, FAILED
 
 __all__ = [
@@ -43,6 +48,7 @@ __all__ = [
     "best_document",
     "rank",
     "ranking_rows",
+    "read_designs",
     "score_curves",
     "write_outputs",
 ]
@@ -236,7 +242,8 @@ def rank(
 
 
 def _pct(value: float) -> str:
-    return f"{100.0 * value:.5g}"
+    """A fraction in % with enough digits to give back the design's 7 decimals."""
+    return f"{100.0 * value:.10g}"
 
 
 def _num(value: float, spec: str = ".4f") -> str:
@@ -250,7 +257,7 @@ def _variable_columns(ranking: Sequence[DesignScore]) -> tuple[list[str], list[s
 
 
 def _variable_cells(d: DesignScore, names: Sequence[str]) -> list[str]:
-    return [_pct(d.thresholds[n]) if n in THRESHOLDS else f"{d.thresholds[n]:.7g}"
+    return [_pct(d.thresholds[n]) if n in THRESHOLDS else f"{d.thresholds[n]:.12g}"
             for n in names]
 
 
@@ -266,6 +273,44 @@ def ranking_rows(ranking: Sequence[DesignScore]) -> list[list[str]]:
                      ("yes" if d.criteria_met else "no") if d.status == DONE else "",
                      d.error.splitlines()[0][:200] if d.error else ""])
     return rows
+
+
+def read_designs(path: str | Path, limit: int | None = None) -> list[dict[str, float]]:
+    """Designs from a ``designs.csv`` or ``ranking.csv`` of an earlier calibration.
+
+    A ranking gives its scored designs best first (others are skipped); thresholds come back
+    as fractions (their columns are in %), other variables in their own units. At most
+    ``limit`` designs are returned (e.g. the best few, to confirm them at a finer mesh).
+
+    Raises
+    ------
+    InputError
+        For an unreadable file, a file without design columns, or a cell that is not a number.
+    """
+    from ratheal.fe_core.csv_rows import read_csv_rows
+
+    table = read_csv_rows(path, ("design",), what="designs file")
+    skip = {"rank", "design", "status", "score", "mad_percent", "max_abs_percent",
+            "mean_abs_z", "criteria_met", "error"}
+    columns = [c for c in table.header if c not in skip]
+    if not columns:
+        raise InputError(f"{path}: no design columns (a designs.csv or ranking.csv of "
+                         "ratheal calibrate)")
+    designs = []
+    for row in table.rows:
+        if "status" in table.header and row.cell("status") != DONE:
+            continue
+        design = {}
+        for column in columns:
+            value = row.number(column)
+            if column.endswith("_percent"):
+                design[column.removesuffix("_percent")] = round(value / 100.0, DESIGN_DIGITS)
+            else:
+                design[column] = round(value, DESIGN_DIGITS)
+        designs.append(design)
+    if not designs:
+        raise InputError(f"{path}: no scored designs")
+    return designs[:limit] if limit is not None else designs
 
 
 def _csv_bytes(rows: list[list[str]]) -> bytes:

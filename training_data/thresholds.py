@@ -50,7 +50,7 @@ DEFAULT_RANGES: dict[str, tuple[float, float]] = {
 #: Seed of the Latin hypercube unless one is given.
 DEFAULT_SEED = 20141219
 #: Digits kept of each sampled threshold (1e-7 = 0.00001 % strain): readable, stable keys.
-_DIGITS = 7
+DESIGN_DIGITS = 7
 
 
 def check_ranges(ranges: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
@@ -169,7 +169,7 @@ def threshold_designs(
         for name, u in zip(free, row, strict=True):
             low, high = bounds[name]
             values[name] = low + float(u) * (high - low)
-        designs.append({k: round(v, _DIGITS) for k, v in values.items()})
+        designs.append({k: round(v, DESIGN_DIGITS) for k, v in values.items()})
     return designs
 
 
