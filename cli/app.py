@@ -1,13 +1,13 @@
 """The ``ratheal`` command: one typer app, thin commands, one-line errors.
 
-Each command lives in its own module under ``ratheal.cli`` and registers itself on :data:`app`;
-:data:`COMMAND_MODULES` lists them. Command modules import heavy libraries inside the command
-functions so that ``ratheal --help`` and ``ratheal predict`` start fast.
+Each command (or command group) lives in its own module ``ratheal.cli.<name>_cmd`` (``-`` in the
+name becomes ``_``) and registers itself on :data:`app`; :data:`COMMAND_MODULES` lists them.
+:func:`main` imports only the module of the command it runs (all of them for ``ratheal --help``,
+completion or an unknown name), and command modules import heavy libraries inside the command
+functions, so that a command starts fast.
 
 Exit codes: 0 success, 1 runtime failure, 2 bad usage or input.
 """
-
-from __future__ import annotations
 
 import importlib
 import sys
@@ -27,18 +27,20 @@ app = typer.Typer(
 
 #: Modules that define commands, imported by :func:`main` (and by tests via :func:`load_commands`).
 COMMAND_MODULES = [
-    "ratheal.cli.bending_cmd",
+    "ratheal.cli.bending_test_cmd",
     "ratheal.cli.simulate_cmd",
     "ratheal.cli.grid_cmd",
     "ratheal.cli.predict_cmd",
+    "ratheal.cli.train_cmd",
+    "ratheal.cli.validate_cmd",
     "ratheal.cli.retrain_cmd",
     "ratheal.cli.models_cmd",
     "ratheal.cli.calibrate_cmd",
-    "ratheal.cli.analysis_cmd",
+    "ratheal.cli.sensitivity_cmd",
+    "ratheal.cli.compare_cmd",
+    "ratheal.cli.heal_map_cmd",
     "ratheal.cli.serve_cmd",  # imports the web stack only when `ratheal serve` runs
 ]
-
-_state = {"debug": False}
 
 
 def package_version() -> str:
@@ -72,17 +74,26 @@ def _root(
     ] = False,
 ) -> None:
     """Callus stiffness over time for rat femur osteotomies (Wehner et al., PLoS One 2014)."""
-    _state["debug"] = debug
+    # --debug is read from sys.argv by main(), which needs it before the app runs.
 
 
-def debug_enabled() -> bool:
-    """Whether ``--debug`` was given."""
-    return _state["debug"]
+def command_module(args: list[str]) -> str | None:
+    """The module of the command that ``args`` run, if it is one of :data:`COMMAND_MODULES`."""
+    name = next((a for a in args if not a.startswith("-")), None)
+    if name is None:
+        return None
+    module = f"ratheal.cli.{name.replace('-', '_')}_cmd"
+    return module if module in COMMAND_MODULES else None
 
 
-def load_commands() -> typer.Typer:
-    """Import every command module so that its commands are registered; return the app."""
-    for name in COMMAND_MODULES:
+def load_commands(args: list[str] | None = None) -> typer.Typer:
+    """Register the commands on :data:`app` and return it.
+
+    With ``args`` (the command line without the program name), only the module of the command
+    they run is imported when that is known; otherwise every command module.
+    """
+    module = command_module(args) if args is not None else None
+    for name in [module] if module is not None else COMMAND_MODULES:
         importlib.import_module(name)
     return app
 
@@ -121,7 +132,7 @@ def main() -> None:
     """
     from ratheal.fe_core.errors import InputError, RathealError
 
-    load_commands()
+    load_commands(sys.argv[1:])
     debug = "--debug" in sys.argv[1:]
     try:
         code = app(standalone_mode=False)

@@ -4,28 +4,25 @@ Reads JSON only (no scikit-learn); ``rollback`` and ``add`` load the model with 
 it before it can answer queries.
 """
 
-from __future__ import annotations
-
-import hashlib
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from ratheal.cli.app import app
+from ratheal.cli.options import FormatOpt, ModelDirOpt
 from ratheal.cli.output import (
-    FormatOpt,
-    check_format,
     emit_csv,
     emit_json,
     emit_record_csv,
     emit_rows,
     emit_table,
+    fmt,
     note,
 )
 
 __all__ = ["models_app", "list_models", "show_model", "rollback", "add_model", "history",
-           "ModelDirOpt", "model_rows"]
+           "model_rows", "model_record", "model_table"]
 
 models_app = typer.Typer(
     name="models",
@@ -38,16 +35,6 @@ models_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(models_app, name="models")
-
-ModelDirOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--model-dir", metavar="DIR",
-        help="Model store folder (default: $RATHEAL_HOME, else $XDG_DATA_HOME/ratheal, else "
-             "~/.local/share/ratheal).",
-    ),
-]
-
 
 def _store(model_dir: Path | None):
     from ratheal.surrogate.model_store import ModelStore
@@ -112,10 +99,6 @@ def model_rows(store) -> list[dict[str, Any]]:
     return rows
 
 
-def _f(value: Any, spec: str = ".2f") -> str:
-    return "–" if value is None else format(value, spec)
-
-
 @models_app.command("list")
 def list_models(model_dir: ModelDirOpt = None, output_format: FormatOpt = "table") -> None:
     """List the models of the store and the shipped fallback, with their validation figures.
@@ -125,7 +108,6 @@ def list_models(model_dir: ModelDirOpt = None, output_format: FormatOpt = "table
 
     Example: ratheal models list --format json
     """
-    check_format(output_format)
     store = _store(model_dir)
     rows = model_rows(store)
     current = next((r["id"] for r in rows if r["status"] == "current"), None)
@@ -148,38 +130,26 @@ def list_models(model_dir: ModelDirOpt = None, output_format: FormatOpt = "table
         return
     emit_rows(["id", "status", "created (UTC)", "runs", "median max|ΔKc| %", "p90 %",
                "median |Δt_heal| d", "coverage %"],
-              [[t[0], t[1], t[2] or "–", t[3] if t[3] is not None else "–", _f(t[4]), _f(t[5]),
-                _f(t[6]), _f(None if t[7] is None else 100 * t[7], ".1f")] for t in table])
+              [[t[0], t[1], t[2] or "–", t[3] if t[3] is not None else "–", fmt(t[4], ".2f"),
+                fmt(t[5], ".2f"), fmt(t[6], ".2f"), fmt(t[7], ".1f", 100.0)] for t in table])
     note(f"store: {store.root}")
 
 
 def _file_info(path: Path) -> dict[str, Any]:
+    import hashlib
+
     data = path.read_bytes()
     return {"path": str(path), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
-@models_app.command("show")
-def show_model(
-    model_id: Annotated[str | None, typer.Argument(metavar="[ID]",
-                                                   help="Model id (default: the current one; "
-                                                        "'shipped' for the shipped model).")]
-    = None,
-    model_dir: ModelDirOpt = None,
-    output_format: FormatOpt = "table",
-) -> None:
-    """Details of one model: training data, fit, band, validation, how it was retrained.
-
-    Example: ratheal models show --format json
-    """
-    check_format(output_format)
-    store = _store(model_dir)
-    ref = store.ref(model_id) if model_id is not None else store.current()
+def model_record(store: Any, ref: Any) -> dict[str, Any]:
+    """``models show --format json``: a model's files, training data, fit, band, validation."""
     meta = _meta_of(store, ref.id)
     status = next((r["status"] for r in model_rows(store) if r["id"] == ref.id), "stored")
     metrics = meta.get("metrics") or {}
     val = metrics.get("validation") or {}
     data = meta.get("training_data") or {}
-    record = {
+    return {
         "id": ref.id,
         "status": status,
         "source": ref.source,
@@ -200,31 +170,26 @@ def show_model(
         "files": {"npz": _file_info(ref.stem.with_suffix(".npz")),
                   "json": _file_info(ref.stem.with_suffix(".json"))},
     }
-    if output_format == "json":
-        emit_json(record)
-        return
-    if output_format == "csv":
-        emit_record_csv(record)
-        return
-    v = record["validation"] or {}
-    d = record["training_data"]
-    rows = [("id", f"{ref.id} ({status})"), ("path", record["path"]),
+
+
+def model_table(record: dict[str, Any]) -> list[tuple[str, str]]:
+    """The table output of ``models show``: one line per part of :func:`model_record`."""
+    d, band, v = record["training_data"], record["band"], record["validation"] or {}
+    rows = [("id", f"{record['id']} ({record['status']})"), ("path", record["path"]),
             ("created", str(record["created_utc"])),
             ("ratheal", f"{record['ratheal_version']} ({record['code_revision']})"),
             ("training data", f"{d['n_used']} of {d['n_rows']} runs, sha256 "
                               f"{str(d['sha256'])[:12]}…, {d['source']}")]
-    for name, m in record["loo"].items():
-        rows.append((f"LOO {name}",
-                     f"Q² {_f(m.get('q2'), '.4f')}, RMSE {_f(m.get('rmse'), '.3g')}"))
-    band = record["band"]
-    rows.append(("band", f"inflation {_f(band['inflation'], '.3f')}, floor "
-                         f"{_f(band['floor_sd_percent'], '.3f')} %"))
+    rows += [(f"LOO {name}", f"Q² {fmt(m.get('q2'), '.4f')}, RMSE {fmt(m.get('rmse'), '.3g')}")
+             for name, m in record["loo"].items()]
+    rows.append(("band", f"inflation {fmt(band['inflation'], '.3f')}, floor "
+                         f"{fmt(band['floor_sd_percent'], '.3f')} %"))
     if v:
         rows.append(("validation", f"{v.get('n_scenarios')} runs: median max |ΔKc| "
-                                   f"{_f(v.get('median_max_abs_error_percent'))} %, p90 "
-                                   f"{_f(v.get('p90_max_abs_error_percent'))} %, median "
-                                   f"|Δt_heal| {_f(v.get('median_abs_t_heal_error_days'))} d, "
-                                   f"coverage {_f(100 * v['band_coverage'], '.1f')} %"))
+                                   f"{fmt(v.get('median_max_abs_error_percent'), '.2f')} %, p90 "
+                                   f"{fmt(v.get('p90_max_abs_error_percent'), '.2f')} %, median "
+                                   f"|Δt_heal| {fmt(v.get('median_abs_t_heal_error_days'), '.2f')}"
+                                   f" d, coverage {fmt(v['band_coverage'], '.1f', 100.0)} %"))
     else:
         rows.append(("validation", "none stored"))
     retrain = record["retrain"]
@@ -234,7 +199,31 @@ def show_model(
                                 f"added (plan {retrain.get('plan')}), based on "
                                 f"{retrain.get('based_on')}; {verdict}"))
         rows.append(("reason", str(retrain.get("reason"))))
-    emit_table(rows)
+    return rows
+
+
+@models_app.command("show")
+def show_model(
+    model_id: Annotated[str | None, typer.Argument(metavar="[ID]",
+                                                   help="Model id (default: the current one; "
+                                                        "'shipped' for the shipped model).")]
+    = None,
+    model_dir: ModelDirOpt = None,
+    output_format: FormatOpt = "table",
+) -> None:
+    """Details of one model: training data, fit, band, validation, how it was retrained.
+
+    Example: ratheal models show --format json
+    """
+    store = _store(model_dir)
+    ref = store.ref(model_id) if model_id is not None else store.current()
+    record = model_record(store, ref)
+    if output_format == "json":
+        emit_json(record)
+    elif output_format == "csv":
+        emit_record_csv(record)
+    else:
+        emit_table(model_table(record))
 
 
 def _predecessor(store, model_id: str) -> str | None:
@@ -266,7 +255,6 @@ def rollback(
     from ratheal.fe_core.errors import InputError
     from ratheal.surrogate.model_store import utc_now
 
-    check_format(output_format)
     store = _store(model_dir)
     with store.lock("models rollback"):
         pointer = store.read_pointer()
@@ -305,7 +293,6 @@ def add_model(
     """
     from ratheal.surrogate.model_store import utc_now
 
-    check_format(output_format)
     store = _store(model_dir)
     with store.lock("models add"):
         was = store.current_id()
@@ -338,7 +325,6 @@ def history(
     """
     from ratheal.fe_core.errors import InputError
 
-    check_format(output_format)
     if last is not None and last < 1:
         raise InputError(f"--last must be >= 1, got {last}")
     store = _store(model_dir)
@@ -365,8 +351,8 @@ def history(
     emit_rows(["date (UTC)", "event", "runs", "promoted", "model", "median max|ΔKc| %",
                "coverage %", "reason"],
               [[r[0], r[1], "–" if r[2] is None else r[2],
-                "–" if r[3] is None else ("yes" if r[3] else "no"), r[4] or "–", _f(r[5]),
-                _f(None if r[6] is None else 100 * r[6], ".1f"), _short(r[7])] for r in rows])
+                "–" if r[3] is None else ("yes" if r[3] else "no"), r[4] or "–", fmt(r[5], ".2f"),
+                fmt(r[6], ".1f", 100.0), _short(r[7])] for r in rows])
 
 
 def _short(text: Any, width: int = 70) -> str:

@@ -1,53 +1,34 @@
-"""Shared output helpers of the commands: formats, JSON, tables, CSV, warnings on stderr.
+"""The one output module of the commands: JSON, tables, CSV, numbers as text, stderr lines.
 
-Every command that prints results takes ``--format table|json|csv`` (:data:`FormatOpt`):
-``table`` is for people, ``json`` one JSON document (NaN and ±inf become null; the keys of each
-command are listed in ``docs/CLI.md`` and only ever added to), ``csv`` one header line and one
-line per row of the command's natural rows. Results go to stdout; progress, notes and warnings
-go to stderr.
+Every command that prints results takes ``--format table|json|csv``
+(:data:`ratheal.cli.options.FormatOpt`): ``table`` is for people, ``json`` one JSON document
+(NaN and ±inf become null; the keys of each command are listed in ``docs/CLI.md`` and only ever
+added to), ``csv`` one header line and one line per row of the command's natural rows. Results
+go to stdout; progress, notes and warnings go to stderr.
 """
-
-from __future__ import annotations
 
 import csv
 import json
 import math
 import sys
-from collections.abc import Iterable, Sequence
-from typing import Annotated, Any
-
-import typer
-
-from ratheal.fe_core.errors import InputError
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 __all__ = [
-    "FORMATS",
-    "FormatOpt",
-    "check_format",
+    "json_text",
     "emit_json",
+    "emit_text",
     "emit_table",
     "emit_rows",
     "emit_csv",
     "emit_record_csv",
     "flatten",
+    "fmt",
+    "model_line",
     "warn",
+    "warn_all",
     "note",
 ]
-
-FORMATS = ("table", "json", "csv")
-
-#: The ``--format`` option shared by the commands.
-FormatOpt = Annotated[
-    str,
-    typer.Option("--format", metavar="table|json|csv", help="Output format: table, json or csv."),
-]
-
-
-def check_format(value: str, allowed: tuple[str, ...] = FORMATS) -> str:
-    """Validate an output format name (:class:`InputError`, exit code 2, if unknown)."""
-    if value not in allowed:
-        raise InputError(f"unknown format {value!r}; choose one of {', '.join(allowed)}")
-    return value
 
 
 def _clean(value: Any) -> Any:
@@ -64,9 +45,34 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def json_text(data: Any, indent: int | None = 2) -> str:
+    """``data`` as JSON text (NaN and inf become null; numpy values become plain ones)."""
+    return json.dumps(_clean(data), indent=indent, allow_nan=False)
+
+
 def emit_json(data: Any, indent: int | None = 2) -> None:
     """Print ``data`` as JSON on stdout (NaN and inf become null)."""
-    sys.stdout.write(json.dumps(_clean(data), indent=indent, allow_nan=False) + "\n")
+    sys.stdout.write(json_text(data, indent) + "\n")
+
+
+def emit_text(lines: str | Iterable[str]) -> None:
+    """Print text (a string, or lines) on stdout."""
+    text = lines if isinstance(lines, str) else "\n".join(lines)
+    sys.stdout.write(text + "\n")
+
+
+def fmt(value: Any, spec: str = ".1f", scale: float = 1.0) -> str:
+    """A number as text, ``–`` for a missing or non-finite one."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return format(scale * value, spec)
+
+
+def model_line(info: Mapping[str, Any]) -> str:
+    """``Model: <id or path> (<source>; trained on N FE runs, <date>)``."""
+    origin = info.get("id") or info.get("path")
+    return (f"Model: {origin} ({info.get('source')}; trained on {info.get('n_training')} FE runs, "
+            f"{info.get('created_utc')})")
 
 
 def emit_table(rows: list[tuple[str, str]]) -> None:
@@ -98,12 +104,21 @@ def emit_rows(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
                          + "\n")
 
 
-def emit_csv(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
-    """Print CSV on stdout: a header line, then one line per row (None becomes empty)."""
-    writer = csv.writer(sys.stdout, lineterminator="\n")
+def emit_csv(header: Sequence[str], rows: Iterable[Sequence[Any]],
+             float_spec: str | None = None, stream: Any = None) -> None:
+    """Print CSV on stdout (or ``stream``): a header line, then one line per row (None becomes
+    empty).
+
+    With ``float_spec`` (``".4f"``), floats are written in that format (``–`` if not finite)
+    and every other value as Python writes it; else as JSON would (``true``, ``1.5e-07``).
+    """
+    writer = csv.writer(sys.stdout if stream is None else stream, lineterminator="\n")
     writer.writerow(list(header))
     for row in rows:
-        writer.writerow([_cell(v) for v in row])
+        if float_spec is None:
+            writer.writerow([_cell(v) for v in row])
+        else:
+            writer.writerow([fmt(v, float_spec) if isinstance(v, float) else v for v in row])
 
 
 def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -127,6 +142,12 @@ def emit_record_csv(record: dict[str, Any]) -> None:
 def warn(message: str) -> None:
     """One warning line on stderr."""
     sys.stderr.write(f"warning: {message}\n")
+
+
+def warn_all(messages: Iterable[str]) -> None:
+    """One warning line on stderr per message."""
+    for message in messages:
+        warn(message)
 
 
 def note(message: str) -> None:

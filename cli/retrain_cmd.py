@@ -5,24 +5,27 @@ or kept out (the report and the history say which, and why); 1 if the retrain co
 (another retrain holds the lock, no validation table, too few runs); 2 for bad options.
 """
 
-from __future__ import annotations
-
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.models_cmd import ModelDirOpt
-from ratheal.cli.output import FormatOpt, check_format, emit_csv, emit_json, emit_rows, note
+from ratheal.cli.inputs import model_settings
+from ratheal.cli.options import (
+    FormatOpt,
+    JobsOpt,
+    ModelDirOpt,
+    QuietOpt,
+    ResolutionOpt,
+    SimulatorOpt,
+    TrainingTablesOpt,
+    ValidationTableOpt,
+)
+from ratheal.cli.output import emit_csv, emit_json, emit_rows, emit_text, fmt, note
 
-__all__ = ["retrain_command"]
+__all__ = ["retrain_command", "retrain_lines"]
 
-
-def _f(value: Any, spec: str = ".2f", scale: float = 1.0) -> str:
-    return "–" if value is None else format(scale * value, spec)
-
-
+#: The gates' rows of the table: gate name, label, number format, scale.
 _GATE_ROWS = (
     ("median_max_error", "median max |ΔKc| (%)", ".2f", 1.0),
     ("p90_max_error", "p90 max |ΔKc| (%)", ".2f", 1.0),
@@ -32,7 +35,15 @@ _GATE_ROWS = (
 )
 
 
-def _print_table(report: dict[str, Any]) -> None:
+#: The validation summary's key of each gate.
+_GATE_KEYS = {"median_max_error": "median_max_abs_error_percent",
+              "p90_max_error": "p90_max_abs_error_percent",
+              "median_t_heal_error": "median_abs_t_heal_error_days",
+              "band_coverage": "band_coverage", "heal_mismatches": "heal_mismatch_count"}
+
+
+def retrain_lines(report: dict[str, Any]) -> list[str]:
+    """The first lines of the table output: the plan, the FE runs, the training data."""
     plan = report["plan"]
     verb = "resumed" if plan.get("resumed") else "new"
     training = report["training"]
@@ -44,30 +55,35 @@ def _print_table(report: dict[str, Any]) -> None:
         f"training: {training.get('n_used')} usable runs ({training.get('store_runs')} from the "
         f"store; base {training.get('base_table') or 'none'})",
     ]
-    typer.echo("\n".join(lines))
+    return lines
+
+
+def _print_gates(report: dict[str, Any]) -> None:
+    """The gates: the current and the new model's validation figures, pass or FAIL."""
     cur, cand = report["current"], report["candidate"]
-    if cand is not None:
-        validation = (cand.get("validation") or {})
-        typer.echo(f"validation on {validation.get('n_scenarios')} held-out runs "
-                   f"({training.get('validation_table')}):")
-        gates = {g["name"]: g for g in report["gates"]}
-        cur_v = (cur or {}).get("validation") or {}
-        keys = {"median_max_error": "median_max_abs_error_percent",
-                "p90_max_error": "p90_max_abs_error_percent",
-                "median_t_heal_error": "median_abs_t_heal_error_days",
-                "band_coverage": "band_coverage", "heal_mismatches": "heal_mismatch_count"}
-        rows = []
-        for name, label, spec, scale in _GATE_ROWS:
-            gate = gates.get(name)
-            verdict = "–" if gate is None else ("pass" if gate["passed"] else "FAIL")
-            rows.append(["  " + label, _f(cur_v.get(keys[name]), spec, scale),
-                         _f(validation.get(keys[name]), spec, scale), verdict,
-                         "" if gate is None else gate["rule"]])
-        emit_rows(["", f"current {(cur or {}).get('id') or '(none)'}", f"new {cand['id']}",
-                   "gate", "rule"], rows)
+    validation = cand.get("validation") or {}
+    emit_text(f"validation on {validation.get('n_scenarios')} held-out runs "
+              f"({report['training'].get('validation_table')}):")
+    gates = {g["name"]: g for g in report["gates"]}
+    cur_v = (cur or {}).get("validation") or {}
+    rows = []
+    for name, label, spec, scale in _GATE_ROWS:
+        gate = gates.get(name)
+        verdict = "–" if gate is None else ("pass" if gate["passed"] else "FAIL")
+        rows.append(["  " + label, fmt(cur_v.get(_GATE_KEYS[name]), spec, scale),
+                     fmt(validation.get(_GATE_KEYS[name]), spec, scale), verdict,
+                     "" if gate is None else gate["rule"]])
+    emit_rows(["", f"current {(cur or {}).get('id') or '(none)'}", f"new {cand['id']}",
+               "gate", "rule"], rows)
+
+
+def _print_table(report: dict[str, Any]) -> None:
+    emit_text(retrain_lines(report))
+    if report["candidate"] is not None:
+        _print_gates(report)
     decision = "PROMOTED" if report["promoted"] else "KEPT"
-    typer.echo(f"decision: {decision} — current model {report['model'] or '(none)'}; "
-               f"{report['reason']}")
+    emit_text(f"decision: {decision} — current model {report['model'] or '(none)'}; "
+              f"{report['reason']}")
 
 
 @app.command("retrain")
@@ -83,28 +99,13 @@ def retrain_command(
                      help="Wall-clock budget of the FE runs; runs that do not fit wait for the "
                           "next retrain."),
     ] = None,
-    jobs: Annotated[
-        int | None,
-        typer.Option("--jobs", "-j", help="FE runs in parallel (default: the number of cores)."),
-    ] = None,
-    resolution: Annotated[
-        str, typer.Option("--resolution", help="Mesh resolution of the new runs: coarse, "
-                                               "default, fine or finer.")
-    ] = "default",
+    jobs: JobsOpt = None,
+    resolution: ResolutionOpt = "default",
     days: Annotated[
         int | None, typer.Option("--days", help="Simulated days of the new runs (default 84).")
     ] = None,
-    data: Annotated[
-        list[Path] | None,
-        typer.Option("--data", metavar="TABLE.parquet",
-                     help="Base training table, repeatable (default: the shipped training "
-                          "table and, if present, the shipped active-learning table)."),
-    ] = None,
-    validation: Annotated[
-        Path | None,
-        typer.Option("--validation", metavar="TABLE.parquet",
-                     help="Held-out validation table (default: the shipped one)."),
-    ] = None,
+    data: TrainingTablesOpt = None,
+    validation: ValidationTableOpt = None,
     model_dir: ModelDirOpt = None,
     restarts: Annotated[
         int | None,
@@ -119,13 +120,8 @@ def retrain_command(
         int | None, typer.Option("--pool-size", help="Sobol candidates scored (default 1024).")
     ] = None,
     output_format: FormatOpt = "table",
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
-    simulator: Annotated[
-        str | None,
-        typer.Option("--simulator", hidden=True,
-                     help="Testing only: dotted name of a simulator to call instead of the FE "
-                          "model."),
-    ] = None,
+    quiet: QuietOpt = False,
+    simulator: SimulatorOpt = None,
 ) -> None:
     """Retrain the surrogate on new FE runs; promote it only if it is not worse (nightly job).
 
@@ -142,18 +138,16 @@ def retrain_command(
 
     Example: ratheal retrain --budget-minutes 360 --jobs 2
     """
-    from ratheal.cli.grid_cmd import _settings
     from ratheal.surrogate.model_store import ModelStore
     from ratheal.surrogate.retrain import RetrainOptions, retrain
 
-    check_format(output_format)
     if jobs is None:
         from joblib import cpu_count
 
         jobs = cpu_count()
     options = RetrainOptions(
         budget_runs=budget_runs, budget_minutes=budget_minutes, jobs=jobs,
-        settings=_settings(resolution, days), simulator=simulator, data=data or None,
+        settings=model_settings(resolution, days), simulator=simulator, data=data or None,
         validation=validation, seed=seed, restarts=restarts, pool_size=pool_size,
         progress=not quiet,
     )

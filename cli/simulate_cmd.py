@@ -1,19 +1,26 @@
 """``ratheal simulate``: the full FE healing simulation of one scenario."""
 
-from __future__ import annotations
-
 import csv
 import dataclasses
 import io
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.output import check_format, warn
+from ratheal.cli.inputs import PLOT_SUFFIXES, check_output_path
+from ratheal.cli.options import (
+    FormatOpt,
+    PlotOpt,
+    QuietOpt,
+    ResolutionOpt,
+    SolverOpt,
+    ThresholdsOpt,
+)
+from ratheal.cli.output import warn
 
 __all__ = ["simulate_command", "result_rows"]
 
@@ -73,6 +80,30 @@ def _csv(result) -> str:
     return buffer.getvalue()
 
 
+def _non_negative(option: str, value: float, unit: str = "") -> float:
+    from ratheal.fe_core.errors import InputError
+
+    if not math.isfinite(value) or value < 0:
+        raise InputError(f"{option} must be a number >= 0{unit}, got {value}")
+    return value
+
+
+def _rules(thresholds: str, stimulus_radius: float, rate_ramp_fraction: float | None,
+           progenitor_diffusion: float) -> Any:
+    """The tissue rules: the preset, with the options that change it."""
+    from ratheal.fe_core.settings import threshold_preset
+
+    rules = threshold_preset(thresholds)
+    changes: dict[str, float] = {}
+    if _non_negative("--stimulus-radius", stimulus_radius, " mm") > 0:
+        changes["stimulus_radius_mm"] = stimulus_radius
+    if rate_ramp_fraction is not None:
+        changes["rate_ramp_fraction"] = _non_negative("--rate-ramp-fraction", rate_ramp_fraction)
+    if _non_negative("--progenitor-diffusion", progenitor_diffusion, " mm²/day") > 0:
+        changes["progenitor_diffusion_mm2_per_day"] = progenitor_diffusion
+    return dataclasses.replace(rules, **changes) if changes else rules
+
+
 @app.command("simulate")
 def simulate_command(
     bodyweight: Annotated[float, typer.Option(help="Bodyweight of the rats in grams.")],
@@ -80,12 +111,8 @@ def simulate_command(
     gap: Annotated[float, typer.Option(help="Osteotomy gap in mm.")],
     days: Annotated[int, typer.Option(help="Simulated healing days (one FE iteration a day).")]
     = 84,
-    resolution: Annotated[str, typer.Option(help="Mesh: coarse, default, fine or finer.")]
-    = "default",
-    thresholds: Annotated[str, typer.Option(help="Tissue rules: rat (calibrated defaults), "
-                                            "paper-rat (the paper's values), sheep or rat-graded "
-                                            "(graded rates, docs/CALIBRATION.md §4).")]
-    = "rat",
+    resolution: ResolutionOpt = "default",
+    thresholds: ThresholdsOpt = "rat",
     stimulus_radius: Annotated[float, typer.Option(
         help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
              "this radius (0 = element-wise, the default; docs/FE_CORE.md §10).")] = 0.0,
@@ -97,16 +124,14 @@ def simulate_command(
         help="Progenitor-cell diffusion from the cortex, mm²/day: formation is scaled by the "
              "cell density that has arrived (0 = none, the default; docs/MODEL.md §7).")]
     = 0.0,
-    output_format: Annotated[str, typer.Option("--format", help="table, json or csv.")] = "table",
+    output_format: FormatOpt = "table",
     out: Annotated[Path | None, typer.Option(help="Write the result to this file instead of "
                                              "stdout.")] = None,
     vtu: Annotated[Path | None, typer.Option(help="Write a ParaView time series (healing.pvd "
                                              "+ one VTU a day) into this folder.")] = None,
-    plot: Annotated[Path | None, typer.Option(help="Draw Kc(t) and tissue fractions to this "
-                                              "PNG.")] = None,
-    solver: Annotated[str, typer.Option(help="Linear solver: auto, pardiso or superlu.")]
-    = "auto",
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    plot: PlotOpt = None,
+    solver: SolverOpt = "auto",
+    quiet: QuietOpt = False,
 ) -> None:
     """Simulate fracture healing with the full 3D FE model, day by day.
 
@@ -118,38 +143,15 @@ def simulate_command(
     from ratheal.fe_core.errors import InputError
     from ratheal.fe_core.mesh import layout_for
     from ratheal.fe_core.scenario import Scenario
-    from ratheal.fe_core.settings import (
-        MeshSettings,
-        ModelSettings,
-        NumericsSettings,
-        threshold_preset,
-    )
+    from ratheal.fe_core.settings import MeshSettings, ModelSettings, NumericsSettings
 
-    check_format(output_format)
     scenario = Scenario(bodyweight, kax, gap)
     if days < 1:
         raise InputError(f"--days must be >= 1, got {days}")
     layout_for(resolution)
-    rules = threshold_preset(thresholds)
-    if not math.isfinite(stimulus_radius) or stimulus_radius < 0:
-        raise InputError(f"--stimulus-radius must be a number >= 0 mm, got {stimulus_radius}")
-    if stimulus_radius > 0:
-        rules = dataclasses.replace(rules, stimulus_radius_mm=stimulus_radius)
-    if rate_ramp_fraction is not None:
-        if not math.isfinite(rate_ramp_fraction) or rate_ramp_fraction < 0:
-            raise InputError(
-                f"--rate-ramp-fraction must be a number >= 0, got {rate_ramp_fraction}")
-        rules = dataclasses.replace(rules, rate_ramp_fraction=rate_ramp_fraction)
-    if not math.isfinite(progenitor_diffusion) or progenitor_diffusion < 0:
-        raise InputError(
-            f"--progenitor-diffusion must be a number >= 0 mm²/day, got {progenitor_diffusion}")
-    if progenitor_diffusion > 0:
-        rules = dataclasses.replace(rules, progenitor_diffusion_mm2_per_day=progenitor_diffusion)
-    for path, suffixes, name in ((out, None, "--out"), (plot, (".png", ".pdf", ".svg"), "--plot")):
-        if path is not None and not path.parent.exists():
-            raise InputError(f"{name}: folder {str(path.parent)!r} does not exist")
-        if path is not None and suffixes and path.suffix.lower() not in suffixes:
-            raise InputError(f"{name} must end in {', '.join(suffixes)}")
+    rules = _rules(thresholds, stimulus_radius, rate_ramp_fraction, progenitor_diffusion)
+    check_output_path("--out", out)
+    check_output_path("--plot", plot, PLOT_SUFFIXES)
     if vtu is not None and not vtu.parent.exists():
         raise InputError(f"--vtu: folder {str(vtu.parent)!r} does not exist")
     for problem in scenario.out_of_range():

@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import os
 import subprocess
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 __all__ = ["package_versions", "code_revision", "MODEL_VERSION"]
@@ -22,6 +21,10 @@ _PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "p
 @functools.cache
 def package_versions() -> dict[str, str]:
     """Installed versions of ratheal and its numerical dependencies."""
+    # Imported here: importlib.metadata costs ~10 ms, and the query path needs only
+    # MODEL_VERSION from this module.
+    from importlib.metadata import PackageNotFoundError, version
+
     found = {}
     for name in _PACKAGES:
         try:

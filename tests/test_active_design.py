@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 
 import pandas as pd
@@ -16,7 +15,7 @@ from ratheal.surrogate import load_model
 from ratheal.surrogate.table import curve_table, load_table
 from ratheal.training_data.designs import read_design_csv, write_active_design
 
-importlib.import_module("ratheal.cli.predict_cmd")  # registers `ratheal train`
+app_module.load_commands()  # registers `ratheal train`
 
 
 def _plan(path, plan_id, scenarios, settings_hash="s1"):

@@ -255,7 +255,7 @@ def test_calibrate_command(tmp_path):
         (["--days", "5"], "--days 5 ends before the last target day 35"),
         (["--resolution", "huge"], "--resolution must be one of"),
         (["--ranges", "ev_cart_high=a"], "--ranges: cannot read"),
-        (["--backend", "mpi"], "--backend must be loky or dask"),
+        (["--backend", "mpi"], "--backend must be one of loky, dask"),
     ],
 )
 def test_calibrate_bad_usage_is_an_input_error(extra, message):

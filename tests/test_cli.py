@@ -401,3 +401,41 @@ def test_stdout_holds_only_results_and_stderr_the_rest(home, tables):
     stderr = done.stderr.strip().splitlines()
     assert stderr and all(line.startswith(("retrain: ", "warning: ", "grid retrain-"))
                           for line in stderr), stderr
+
+
+def test_choice_options_list_the_librarys_choices_and_reject_others():
+    """The CLI's choice lists (kept in ratheal.cli.options, so that --help imports nothing
+    heavy) are the library's, and a value outside them is one InputError naming the option."""
+    from ratheal.cli import options
+    from ratheal.fe_core.errors import InputError
+    from ratheal.fe_core.geometry import MATERIAL_MODELS
+    from ratheal.fe_core.mesh import RESOLUTIONS
+    from ratheal.fe_core.settings import THRESHOLD_PRESETS
+    from ratheal.fe_core.solver import make_solver
+    from ratheal.surrogate.estimator import KERNELS
+    from ratheal.training_data.runner import BACKENDS
+
+    values = options.choice_values
+    assert values(options.Resolution) == tuple(RESOLUTIONS)
+    assert values(options.Thresholds) == tuple(THRESHOLD_PRESETS)
+    assert values(options.Backend) == tuple(BACKENDS)
+    assert values(options.MaterialModel) == tuple(MATERIAL_MODELS)
+    assert values(options.Kernel) == tuple(KERNELS)
+    assert values(options.KernelChoice) == ("auto", *KERNELS)
+    for name in values(options.Solver):
+        try:
+            make_solver(name)
+        except InputError:  # an unknown name (a missing PARDISO is another error)
+            pytest.fail(f"the FE model has no solver {name!r}")
+        except Exception:  # noqa: BLE001, S110 - known, but not installed on this machine
+            pass
+    with pytest.raises(InputError):
+        make_solver("gauss")
+    error = options.choice_error("--kernel", "kernel", "gauss", values(options.KernelChoice),
+                                 ("auto",))
+    assert isinstance(error, InputError)
+    assert str(error) == ("unknown kernel 'gauss': --kernel must be auto or one of matern12, "
+                          "matern32, matern52, rbf")
+    help_text = runner.invoke(APP, ["grid", "run", "--help"], terminal_width=200).stdout
+    assert "[loky|dask]" in help_text and "[coarse|default|fine|fin" in help_text
+    assert "<str>" not in help_text

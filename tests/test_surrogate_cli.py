@@ -26,7 +26,7 @@ from ratheal.fe_core.result import HealingResult
 from ratheal.surrogate import load_model, save_model
 from ratheal.surrogate.sigmoid import sigmoid_curve
 
-importlib.import_module("ratheal.cli.predict_cmd")
+app_module.load_commands()
 runner = CliRunner()
 
 #: Run the real console entry point, ``ratheal.cli.app.main``, in a fresh process; command
@@ -131,16 +131,16 @@ def test_predict_plot(stem, tmp_path):
 
 
 def test_verify_reports_the_deviation_from_a_fresh_fe_run(stem, monkeypatch):
-    import ratheal.cli.predict_cmd as cmd
+    from ratheal.fe_core import healing_loop
 
-    def fake_simulate(scenario):  # stands in for ratheal.fe_core.simulate: sigmoid + 2 %
+    def fake_simulate(scenario, progress=None):  # stands in for the FE model: sigmoid + 2 %
         kc = sigmoid_curve(DAYS, 105.0, 4.0, 21.0) + 2.0
         return HealingResult(scenario=scenario.to_dict(), days=DAYS.tolist(),
                              kc_percent=kc.tolist(), kc_by_axis={}, fractions={}, ifm_mm=[],
                              initial_ifm_mm=scenario.initial_ifm_mm,
                              initial_ifs=scenario.initial_ifs, in_validity_range=True)
 
-    monkeypatch.setattr(cmd, "_fe_simulate", lambda: fake_simulate)
+    monkeypatch.setattr(healing_loop, "simulate", fake_simulate)
     result = runner.invoke(app_module.app, ["predict", "--bodyweight", "400", "--kax", "50",
                                             "--gap", "1", "--verify", "--format", "json",
                                             "--model", str(stem)])
@@ -152,17 +152,6 @@ def test_verify_reports_the_deviation_from_a_fresh_fe_run(stem, monkeypatch):
     expected = np.abs(pred["kc_mean"][0] - (sigmoid_curve(DAYS, 105.0, 4.0, 21.0) + 2.0)).max()
     assert verify["max_abs_error_percent"] == pytest.approx(expected)
     assert 0.0 <= verify["band_coverage"] <= 1.0 and verify["t_heal_fe_days"] > 0
-
-
-def test_verify_without_the_fe_simulator_is_a_clear_runtime_error(monkeypatch):
-    import types
-
-    import ratheal.cli.predict_cmd as cmd
-
-    # An installation whose ratheal.fe_core has no simulate().
-    monkeypatch.setitem(sys.modules, "ratheal.fe_core", types.ModuleType("ratheal.fe_core"))
-    with pytest.raises(RathealError, match="--verify needs the FE simulator"):
-        cmd._fe_simulate()
 
 
 def test_train_and_validate_commands(tmp_path):
