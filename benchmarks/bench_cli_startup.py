@@ -11,6 +11,15 @@ ratios. The target is a ratio of at most :data:`TARGET_RATIO`.
 The model store is an empty temporary folder (``RATHEAL_HOME``), so the shipped model answers,
 as it does for a new user.
 
+Two conditions, each with its own paired baseline:
+
+* ``environment``: this shell's environment as it is. Where ``PYTHONDONTWRITEBYTECODE`` is set
+  (as in some development shells), an editable install compiles ratheal's sources at every
+  start, while numpy's installed bytecode is used;
+* ``bytecode cached``: ``PYTHONDONTWRITEBYTECODE`` unset and ``PYTHONPYCACHEPREFIX`` a
+  temporary folder (so that nothing is written into the tree), warmed once: both commands start
+  from bytecode, as a ``pip install``-ed ratheal does.
+
 Usage::
 
     python benchmarks/bench_cli_startup.py [--repeat 9] [--json OUT.json]
@@ -51,37 +60,56 @@ def _seconds(cmd: list[str], env: dict[str, str]) -> float:
     return time.perf_counter() - start
 
 
+def _paired(cli: list[str], baseline: list[str], env: dict[str, str],
+            repeat: int) -> tuple[list[float], list[float]]:
+    """Seconds of both commands, ``repeat`` pairs in alternating order."""
+    _seconds(cli, env)  # warm the file cache (and the bytecode cache, where it is written)
+    _seconds(baseline, env)
+    cli_s, base_s = [], []
+    for i in range(repeat):
+        if i % 2:
+            cli_s.append(_seconds(cli, env))
+            base_s.append(_seconds(baseline, env))
+        else:
+            base_s.append(_seconds(baseline, env))
+            cli_s.append(_seconds(cli, env))
+    return cli_s, base_s
+
+
+def _figures(cli_s: list[float], base_s: list[float]) -> dict[str, Any]:
+    ratios = [c / b for c, b in zip(cli_s, base_s, strict=True)]
+    return {
+        "cli_median_s": statistics.median(cli_s),
+        "baseline_median_s": statistics.median(base_s),
+        "ratio_of_medians": statistics.median(cli_s) / statistics.median(base_s),
+        "median_pair_ratio": statistics.median(ratios),
+        "cli_s": cli_s,
+        "baseline_s": base_s,
+    }
+
+
 def measure(repeat: int) -> dict[str, Any]:
-    """Paired timings of both processes; return the medians and ratios."""
+    """Paired timings of both processes in both conditions; return the medians and ratios."""
     cli, how = _cli_command()
     baseline = [sys.executable, "-c", "import numpy"]
-    with tempfile.TemporaryDirectory() as home:
+    conditions: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as home, tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, RATHEAL_HOME=home)
         check = subprocess.run(cli, capture_output=True, text=True, env=env)
         if check.returncode != 0:
             raise SystemExit(f"the timed command failed: {check.stderr.strip()}")
         json.loads(check.stdout)  # the answer is one JSON document
-        _seconds(baseline, env)  # warm the file cache for both
-        cli_s, base_s = [], []
-        for i in range(repeat):
-            if i % 2:
-                cli_s.append(_seconds(cli, env))
-                base_s.append(_seconds(baseline, env))
-            else:
-                base_s.append(_seconds(baseline, env))
-                cli_s.append(_seconds(cli, env))
-    ratios = [c / b for c, b in zip(cli_s, base_s, strict=True)]
+        cached = {k: v for k, v in env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        cached["PYTHONPYCACHEPREFIX"] = cache
+        for name, condition_env in (("environment", env), ("bytecode cached", cached)):
+            conditions[name] = _figures(*_paired(cli, baseline, condition_env, repeat))
     return {
         "command": how,
         "baseline": f"{sys.executable} -c 'import numpy'",
         "repeat": repeat,
-        "cli_median_s": statistics.median(cli_s),
-        "baseline_median_s": statistics.median(base_s),
-        "ratio_of_medians": statistics.median(cli_s) / statistics.median(base_s),
-        "median_pair_ratio": statistics.median(ratios),
         "target_ratio": TARGET_RATIO,
-        "cli_s": cli_s,
-        "baseline_s": base_s,
+        "pythondontwritebytecode": bool(os.environ.get("PYTHONDONTWRITEBYTECODE")),
+        "conditions": conditions,
         "python": sys.version.split()[0],
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
@@ -96,15 +124,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if opts.repeat < 1:
         parser.error("--repeat must be >= 1")
     figures = measure(opts.repeat)
-    ok = figures["ratio_of_medians"] <= TARGET_RATIO
     print(f"timed: {figures['command']}")
     print(f"baseline: {figures['baseline']}")
-    print(f"medians of {opts.repeat} paired runs:")
-    print(f"  ratheal predict --format json  {figures['cli_median_s']:.3f} s")
-    print(f"  python -c 'import numpy'       {figures['baseline_median_s']:.3f} s")
-    print(f"  ratio of medians               {figures['ratio_of_medians']:.2f}×  "
-          f"(target ≤ {TARGET_RATIO}×: {'ok' if ok else 'MISSED'})")
-    print(f"  median of the pair ratios      {figures['median_pair_ratio']:.2f}×")
+    print(f"PYTHONDONTWRITEBYTECODE set in this environment: "
+          f"{figures['pythondontwritebytecode']}")
+    print(f"medians of {opts.repeat} paired runs per condition:")
+    print(f"  {'condition':<16} {'ratheal predict':>15} {'import numpy':>12} {'ratio':>6} "
+          f"{'pair ratio':>10}")
+    for name, f in figures["conditions"].items():
+        ok = "ok" if f["ratio_of_medians"] <= TARGET_RATIO else "MISSED"
+        print(f"  {name:<16} {f['cli_median_s']:>13.3f} s {f['baseline_median_s']:>10.3f} s "
+              f"{f['ratio_of_medians']:>5.2f}× {f['median_pair_ratio']:>9.2f}×  "
+              f"(target ≤ {TARGET_RATIO}×: {ok})")
     if figures["load_average"] is not None:
         print(f"  1-minute load average at the end: {figures['load_average']:.2f}")
     if opts.json:
