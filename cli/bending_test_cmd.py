@@ -46,22 +46,17 @@ def bending_rows(report: Any, axes: tuple[str, ...], export: Path | None) -> lis
 
 @app.command("bending-test")
 def bending_test(
-    model: Annotated[
-        MaterialModel, choice_option("--model", MaterialModel, "Material model.", noun="model")
-    ] = "intact",
+    model: Annotated[MaterialModel, choice_option(
+        "--model", MaterialModel, "Material model.", noun="model")] = "intact",
     resolution: ResolutionOpt = "default",
-    element_size: Annotated[
-        float | None,
-        typer.Option("--element-size", help="Explicit element size near the gap in mm "
-                     "(overrides --resolution)."),
-    ] = None,
-    axis: Annotated[
-        Axis, choice_option("--axis", Axis, "Deflection direction.", noun="axis")
-    ] = "both",
+    element_size: Annotated[float | None, typer.Option(
+        "--element-size",
+        help="Explicit element size near the gap in mm (overrides --resolution).")] = None,
+    axis: Annotated[Axis, choice_option(
+        "--axis", Axis, "Deflection direction.", noun="axis")] = "both",
     output_format: FormatOpt = "table",
-    export: Annotated[
-        Path | None, typer.Option(help="Write mesh and fields to this .vtu file (ParaView).")
-    ] = None,
+    export: Annotated[Path | None, typer.Option(
+        help="Write mesh and fields to this .vtu file (ParaView).")] = None,
     solver: SolverOpt = "auto",
 ) -> None:
     """Bending stiffness EI and Kc (% of intact) of a material-verification model.

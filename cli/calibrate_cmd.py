@@ -31,93 +31,71 @@ __all__ = ["calibrate_command"]
 Acquisition = Literal["ei", "mean"]
 
 
-DesignsFromOpt = Annotated[
-    Path | None,
-    typer.Option("--designs-from", metavar="FILE.csv",
-                 help="Run the designs of an earlier calibration's ranking.csv (best "
-                      "first; at most --designs of them) or designs.csv instead of a "
-                      "hypercube, e.g. to confirm the best ones at a finer mesh."),
-]
+DesignsFromOpt = Annotated[Path | None, typer.Option(
+    "--designs-from", metavar="FILE.csv",
+    help="Run the designs of an earlier calibration's ranking.csv (best first; at "
+         "most --designs of them) or designs.csv instead of a hypercube, e.g. to "
+         "confirm the best ones at a finer mesh.")]
 
-RangesOpt = Annotated[
-    list[str] | None,
-    typer.Option("--ranges", metavar="NAME=LOW:HIGH",
-                 help="Search range of a threshold in % of strain, e.g. "
-                      "'ev_cart_high=-2:-0.5' or 'ed_cart_high=23' (fixed); comma-separated "
-                      "or repeated. Defaults bracket the paper's and the sheep values."),
-]
+RangesOpt = Annotated[list[str] | None, typer.Option(
+    "--ranges", metavar="NAME=LOW:HIGH",
+    help="Search range of a threshold in % of strain, e.g. 'ev_cart_high=-2:-0.5' or "
+         "'ed_cart_high=23' (fixed); comma-separated or repeated. Defaults bracket "
+         "the paper's and the sheep values.")]
 
-VaryOpt = Annotated[
-    list[str] | None,
-    typer.Option("--vary", metavar="SECTION.FIELD=LOW:HIGH",
-                 help="Another calibration variable and its range, in the setting's own "
-                      "units, e.g. 'load.moment_x_bw_mm=25:40', "
-                      "'rules.rate_ramp_fraction=0.1:0.4', "
-                      "'materials.healing_connective.youngs_modulus_mpa=0.01:0.1'; "
-                      "repeatable."),
-]
+VaryOpt = Annotated[list[str] | None, typer.Option(
+    "--vary", metavar="SECTION.FIELD=LOW:HIGH",
+    help="Another calibration variable and its range, in the setting's own units, "
+         "e.g. 'load.moment_x_bw_mm=25:40', 'rules.rate_ramp_fraction=0.1:0.4', "
+         "'materials.healing_connective.youngs_modulus_mpa=0.01:0.1'; repeatable.")]
 
-SetOpt = Annotated[
-    list[str] | None,
-    typer.Option("--set", metavar="SECTION.FIELD=VALUE",
-                 help="Change a setting of the base model, e.g. "
-                      "'rules.rate_scaling=proportional'; repeatable."),
-]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", metavar="SECTION.FIELD=VALUE",
+    help="Change a setting of the base model, e.g. "
+         "'rules.rate_scaling=proportional'; repeatable.")]
 
-RoundsOpt = Annotated[
-    int, typer.Option("--rounds", metavar="N",
-                      help="Emulator rounds after the hypercube: a GP of the score places "
-                           "--per-round new designs each round (0: hypercube only).")
-]
+RoundsOpt = Annotated[int, typer.Option(
+    "--rounds", metavar="N",
+    help="Emulator rounds after the hypercube: a GP of the score places --per-round "
+         "new designs each round (0: hypercube only).")]
 
-PerRoundOpt = Annotated[
-    int, typer.Option("--per-round", metavar="N", help="Designs placed per emulator round.")
-]
+PerRoundOpt = Annotated[int, typer.Option(
+    "--per-round", metavar="N", help="Designs placed per emulator round.")]
 
-AcquisitionOpt = Annotated[
-    Acquisition,
-    choice_option("--acquisition", Acquisition, "Where the emulator places designs: "
-                  "expected improvement (ei) or the lowest emulated score (mean).",
-                  noun="acquisition"),
-]
+AcquisitionOpt = Annotated[Acquisition, choice_option(
+    "--acquisition", Acquisition,
+    "Where the emulator places designs: expected improvement (ei) or the lowest "
+    "emulated score (mean).", noun="acquisition")]
 
-StoreOpt = Annotated[
-    Path | None,
-    typer.Option("--store", help="Run store folder (default $RATHEAL_CALIBRATION_STORE or "
-                                 "./calibration_store)."),
-]
+StoreOpt = Annotated[Path | None, typer.Option(
+    "--store",
+    help="Run store folder (default $RATHEAL_CALIBRATION_STORE or "
+         "./calibration_store).")]
 
-OutOpt = Annotated[
-    Path | None,
-    typer.Option("--out", metavar="DIR",
-                 help="Folder for ranking.csv, best.json, designs.csv (default "
-                      "STORE/calibration/<tag>)."),
-]
+OutOpt = Annotated[Path | None, typer.Option(
+    "--out", metavar="DIR",
+    help="Folder for ranking.csv, best.json, designs.csv (default "
+         "STORE/calibration/<tag>).")]
 
-TargetsOpt = Annotated[
-    Path | None,
-    typer.Option("--targets", metavar="FILE.csv",
-                 help="Targets CSV: bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean[,kc_sd] "
-                      "(required; see docs/CALIBRATION.md §5)."),
-]
+TargetsOpt = Annotated[Path | None, typer.Option(
+    "--targets", metavar="FILE.csv",
+    help="Targets CSV: bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean[,kc_sd] "
+         "(required; see docs/CALIBRATION.md §5).")]
 
 
 @app.command("calibrate")
 def calibrate_command(
     targets: TargetsOpt = None,
-    designs: Annotated[
-        int, typer.Option("--designs", metavar="N",
-                          help="Threshold designs in the Latin hypercube (the paper used 600).")
-    ] = 600,
+    designs: Annotated[int, typer.Option(
+        "--designs", metavar="N",
+        help="Threshold designs in the Latin hypercube (the paper used 600).")] = 600,
     designs_from: DesignsFromOpt = None,
     jobs: JobsOpt = None,
     backend: BackendOpt = "loky",
     scheduler: SchedulerOpt = None,
     resolution: ResolutionOpt = "default",
-    days: Annotated[
-        int | None,
-        typer.Option("--days", help="Simulated days (default: the last target day)."),
-    ] = None,
+    days: Annotated[int | None, typer.Option(
+        "--days", help="Simulated days (default: the last target day).")] = None,
     ranges: RangesOpt = None,
     vary: VaryOpt = None,
     set_: SetOpt = None,
@@ -127,8 +105,8 @@ def calibrate_command(
     store: StoreOpt = None,
     out: OutOpt = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the hypercube.")] = None,
-    top: Annotated[int, typer.Option("--top", help="Designs shown in the ranking (table and "
-                                                   "json).")] = 10,
+    top: Annotated[int, typer.Option(
+        "--top", help="Designs shown in the ranking (table and json).")] = 10,
     output_format: FormatOpt = "table",
     retry_failed: RetryFailedOpt = False,
     quiet: QuietOpt = False,

@@ -54,8 +54,8 @@ def compare_command(
              "examples/studies.csv.")] = None,
     scatter: Annotated[str | None, typer.Option(
         "--scatter", metavar="PERCENT",
-        help="Half-width added to the model band in the verdict (default 14, the paper's "
-             "Fig. 5).")] = None,
+        help="Half-width added to the model band in the verdict (default 14, the "
+             "paper's Fig. 5).")] = None,
     output_format: FormatOpt = "table",
     plot: PlotOpt = None,
     model: ModelOpt = None,

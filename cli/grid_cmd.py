@@ -36,21 +36,13 @@ grid_app = typer.Typer(
 )
 app.add_typer(grid_app, name="grid")
 
-DesignOpt = Annotated[
-    str,
-    typer.Option(
-        "--design", metavar="[train|validation|active|FILE.csv]",
-        help="A shipped design (train, validation, active) or a design CSV file.",
-    ),
-]
-StoreOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--store",
-        help="Store folder (runs/ and data/); default $RATHEAL_GRID_STORE or the package's "
-        "training_data/ folder.",
-    ),
-]
+DesignOpt = Annotated[str, typer.Option(
+    "--design", metavar="[train|validation|active|FILE.csv]",
+    help="A shipped design (train, validation, active) or a design CSV file.")]
+StoreOpt = Annotated[Path | None, typer.Option(
+    "--store",
+    help="Store folder (runs/ and data/); default $RATHEAL_GRID_STORE or the "
+         "package's training_data/ folder.")]
 
 
 def _refuse_other_settings_in_package_store(store: Path | None, settings: Any,
@@ -94,11 +86,10 @@ def _run_record(summary: Any) -> dict[str, Any]:
 @grid_app.command("run")
 def run(
     design: DesignOpt = "train",
-    jobs: Annotated[
-        int | None,
-        typer.Option("--jobs", "-j", help="Worker processes (default: the number of cores; "
-                                          "with --scheduler the cluster's size rules)."),
-    ] = None,
+    jobs: Annotated[int | None, typer.Option(
+        "--jobs", "-j",
+        help="Worker processes (default: the number of cores; with --scheduler the "
+             "cluster's size rules).")] = None,
     backend: BackendOpt = "loky",
     scheduler: SchedulerOpt = None,
     resolution: ResolutionOpt = "default",
@@ -223,10 +214,8 @@ def _report_rows(frame: Any) -> list[list[Any]]:
 @grid_app.command("report")
 def report(
     design: DesignOpt = "train",
-    plot: Annotated[
-        Path | None,
-        typer.Option("--plot", help="Also save the time-to-heal heat map (.png, .pdf, .svg)."),
-    ] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Also save the time-to-heal heat map (.png, .pdf, .svg).")] = None,
     resolution: ResolutionOpt = "default",
     days: SimDaysOpt = None,
     thresholds: ThresholdsOpt = "rat",
@@ -270,22 +259,16 @@ def report(
 
 @grid_app.command("designs")
 def designs(
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", help="Folder for the design CSVs (default: shipped)."),
-    ] = None,
-    from_plan: Annotated[
-        list[Path] | None,
-        typer.Option("--from-plan", metavar="PLAN.json",
-                     help="Write active.csv (+ active.plans.json) from these retrain plans "
-                          "(repeatable) instead of train.csv and validation.csv."),
-    ] = None,
-    done_in: Annotated[
-        Path | None,
-        typer.Option("--done-in", metavar="STORE",
-                     help="With --from-plan: only the plan runs stored as done in this run "
-                          "store folder (e.g. a model store's grid/)."),
-    ] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Folder for the design CSVs (default: shipped).")] = None,
+    from_plan: Annotated[list[Path] | None, typer.Option(
+        "--from-plan", metavar="PLAN.json",
+        help="Write active.csv (+ active.plans.json) from these retrain plans "
+             "(repeatable) instead of train.csv and validation.csv.")] = None,
+    done_in: Annotated[Path | None, typer.Option(
+        "--done-in", metavar="STORE",
+        help="With --from-plan: only the plan runs stored as done in this run store "
+             "folder (e.g. a model store's grid/).")] = None,
     output_format: FormatOpt = "table",
 ) -> None:
     """Write the training grid and the Latin-hypercube validation design as CSV files.

@@ -45,9 +45,8 @@ def _rows(result: Any) -> list[list[Any]]:
 
 @app.command("heal-map")
 def heal_map_command(
-    gaps: Annotated[str, typer.Option("--gaps", metavar="MM,MM",
-                                      help="Gaps, comma-separated (default 1,2 as Fig. 6).")
-                    ] = "1,2",
+    gaps: Annotated[str, typer.Option(
+        "--gaps", metavar="MM,MM", help="Gaps, comma-separated (default 1,2 as Fig. 6).")] = "1,2",
     output_format: FormatOpt = "table",
     plot: PlotOpt = None,
     model: ModelOpt = None,

@@ -17,6 +17,7 @@ from ratheal.cli.output import (
     emit_record_csv,
     emit_rows,
     emit_table,
+    emit_text,
     fmt,
     note,
 )
@@ -99,6 +100,67 @@ def model_rows(store) -> list[dict[str, Any]]:
     return rows
 
 
+def _as_is(value: Any) -> Any:
+    return value
+
+
+def _or_dash(value: Any) -> Any:
+    return "–" if value is None else value
+
+
+def _yes_no(value: Any) -> str:
+    return "–" if value is None else ("yes" if value else "no")
+
+
+def _percent(value: Any) -> str:
+    return fmt(value, ".1f", 100.0)
+
+
+def _short(text: Any, width: int = 70) -> str:
+    text = "" if text is None else str(text)
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def _two(value: Any) -> str:
+    return fmt(value, ".2f")
+
+
+#: Validation figures of ``models list``, in the order of its columns.
+_VALIDATION_KEYS = ("median_max_abs_error_percent", "p90_max_abs_error_percent",
+                    "median_abs_t_heal_error_days", "band_coverage")
+#: Columns of ``models list``: CSV header, table label, table format.
+LIST_COLUMNS = (
+    ("id", "id", _as_is), ("status", "status", _as_is),
+    ("created_utc", "created (UTC)", lambda v: v or "–"), ("training_runs", "runs", _or_dash),
+    ("median_max_error_percent", "median max|ΔKc| %", _two),
+    ("p90_max_error_percent", "p90 %", _two),
+    ("median_t_heal_error_days", "median |Δt_heal| d", _two),
+    ("band_coverage", "coverage %", _percent),
+)
+#: Columns of ``models history``: CSV header, table label, table format.
+HISTORY_COLUMNS = (
+    ("date_utc", "date (UTC)", _as_is), ("event", "event", _as_is),
+    ("runs_added", "runs", _or_dash),
+    ("promoted", "promoted", _yes_no), ("model", "model", lambda v: v or "–"),
+    ("median_max_error_percent", "median max|ΔKc| %", _two),
+    ("band_coverage", "coverage %", _percent), ("reason", "reason", _short),
+)
+
+
+def _emit_listing(output_format: str, columns: tuple, rows: list[list[Any]], empty: str) -> bool:
+    """CSV (one line per row) or an aligned table (``empty`` if there are no rows); whether a
+    table with rows was printed."""
+    if output_format == "csv":
+        emit_csv([c[0] for c in columns], rows)
+        return False
+    if not rows:
+        emit_text(empty)
+        return False
+    emit_rows([c[1] for c in columns],
+              [[form(v) for (_, _, form), v in zip(columns, row, strict=True)] for row in rows])
+    return True
+
+
 @models_app.command("list")
 def list_models(model_dir: ModelDirOpt = None, output_format: FormatOpt = "table") -> None:
     """List the models of the store and the shipped fallback, with their validation figures.
@@ -114,24 +176,11 @@ def list_models(model_dir: ModelDirOpt = None, output_format: FormatOpt = "table
     if output_format == "json":
         emit_json({"store": str(store.root), "current": current, "models": rows})
         return
-    header = ["id", "status", "created_utc", "training_runs", "median_max_error_percent",
-              "p90_max_error_percent", "median_t_heal_error_days", "band_coverage"]
-    table = []
-    for r in rows:
-        v = r["validation"] or {}
-        table.append([r["id"], r["status"], r["created_utc"], r["training_runs"],
-                      v.get("median_max_abs_error_percent"), v.get("p90_max_abs_error_percent"),
-                      v.get("median_abs_t_heal_error_days"), v.get("band_coverage")])
-    if output_format == "csv":
-        emit_csv(header, table)
+    rows = [[r["id"], r["status"], r["created_utc"], r["training_runs"],
+             *((r["validation"] or {}).get(k) for k in _VALIDATION_KEYS)] for r in rows]
+    if not _emit_listing(output_format, LIST_COLUMNS, rows,
+                         f"no models in {store.root} and no shipped model"):
         return
-    if not rows:
-        typer.echo(f"no models in {store.root} and no shipped model")
-        return
-    emit_rows(["id", "status", "created (UTC)", "runs", "median max|ΔKc| %", "p90 %",
-               "median |Δt_heal| d", "coverage %"],
-              [[t[0], t[1], t[2] or "–", t[3] if t[3] is not None else "–", fmt(t[4], ".2f"),
-                fmt(t[5], ".2f"), fmt(t[6], ".2f"), fmt(t[7], ".1f", 100.0)] for t in table])
     note(f"store: {store.root}")
 
 
@@ -204,9 +253,9 @@ def model_table(record: dict[str, Any]) -> list[tuple[str, str]]:
 
 @models_app.command("show")
 def show_model(
-    model_id: Annotated[str | None, typer.Argument(metavar="[ID]",
-                                                   help="Model id (default: the current one; "
-                                                        "'shipped' for the shipped model).")]
+    model_id: Annotated[str | None, typer.Argument(
+        metavar="[ID]",
+        help="Model id (default: the current one; 'shipped' for the shipped model).")]
     = None,
     model_dir: ModelDirOpt = None,
     output_format: FormatOpt = "table",
@@ -241,8 +290,9 @@ def _predecessor(store, model_id: str) -> str | None:
 @models_app.command("rollback")
 def rollback(
     model_id: Annotated[str | None, typer.Argument(
-        metavar="[ID]", help="Model to make current (default: the previous one, i.e. the model "
-                             "that was current before the current one was promoted).")] = None,
+        metavar="[ID]",
+        help="Model to make current (default: the previous one, i.e. the model that "
+             "was current before the current one was promoted).")] = None,
     model_dir: ModelDirOpt = None,
     output_format: FormatOpt = "table",
 ) -> None:
@@ -281,8 +331,8 @@ def rollback(
 
 @models_app.command("add")
 def add_model(
-    stem: Annotated[Path, typer.Argument(metavar="STEM",
-                                         help="A model made by `ratheal train --out STEM`.")],
+    stem: Annotated[Path, typer.Argument(
+        metavar="STEM", help="A model made by `ratheal train --out STEM`.")],
     activate: Annotated[bool, typer.Option("--activate", help="Also make it current.")] = False,
     model_dir: ModelDirOpt = None,
     output_format: FormatOpt = "table",
@@ -312,8 +362,8 @@ def add_model(
 
 @models_app.command("history")
 def history(
-    last: Annotated[int | None, typer.Option("--last", metavar="N",
-                                             help="Only the last N entries.")] = None,
+    last: Annotated[int | None, typer.Option(
+        "--last", metavar="N", help="Only the last N entries.")] = None,
     model_dir: ModelDirOpt = None,
     output_format: FormatOpt = "table",
 ) -> None:
@@ -334,27 +384,8 @@ def history(
     if output_format == "json":
         emit_json({"store": str(store.root), "entries": entries})
         return
-    header = ["date_utc", "event", "runs_added", "promoted", "model", "median_max_error_percent",
-              "band_coverage", "reason"]
-    rows = []
-    for e in entries:
-        cand = ((e.get("metrics") or {}).get("candidate") or {})
-        rows.append([e.get("date_utc"), e.get("event"), e.get("runs_added"), e.get("promoted"),
-                     e.get("model"), cand.get("median_max_abs_error_percent"),
-                     cand.get("band_coverage"), e.get("reason")])
-    if output_format == "csv":
-        emit_csv(header, rows)
-        return
-    if not rows:
-        typer.echo(f"no history yet in {store.history_path}")
-        return
-    emit_rows(["date (UTC)", "event", "runs", "promoted", "model", "median max|ΔKc| %",
-               "coverage %", "reason"],
-              [[r[0], r[1], "–" if r[2] is None else r[2],
-                "–" if r[3] is None else ("yes" if r[3] else "no"), r[4] or "–", fmt(r[5], ".2f"),
-                fmt(r[6], ".1f", 100.0), _short(r[7])] for r in rows])
-
-
-def _short(text: Any, width: int = 70) -> str:
-    text = "" if text is None else str(text)
-    return text if len(text) <= width else text[: width - 1] + "…"
+    rows = [[e.get("date_utc"), e.get("event"), e.get("runs_added"), e.get("promoted"),
+             e.get("model"), *(((e.get("metrics") or {}).get("candidate") or {}).get(k)
+                               for k in ("median_max_abs_error_percent", "band_coverage")),
+             e.get("reason")] for e in entries]
+    _emit_listing(output_format, HISTORY_COLUMNS, rows, f"no history yet in {store.history_path}")

@@ -83,104 +83,71 @@ def choice_option(option: str, kind: Any, help: str, *, noun: str,
 
 # --- output and model ------------------------------------------------------------------------
 
-FormatOpt = Annotated[
-    OutputFormat,
-    choice_option("--format", OutputFormat, "Output format: table (for people), json (one "
-                  "document) or csv (one line per row).", noun="format"),
-]
-ModelOpt = Annotated[
-    Path | None,
-    typer.Option("--model", metavar="PATH",
-                 help="Surrogate model file (stem, .npz or .json) instead of the store's "
-                      "current model."),
-]
-ModelDirOpt = Annotated[
-    Path | None,
-    typer.Option("--model-dir", metavar="DIR",
-                 help="Model store folder (default: $RATHEAL_HOME, else $XDG_DATA_HOME/ratheal, "
-                      "else ~/.local/share/ratheal); its current model answers, else the "
-                      "shipped one."),
-]
-PlotOpt = Annotated[
-    Path | None,
-    typer.Option("--plot", metavar="FILE.png", help="Also draw the figure (.png, .pdf, .svg)."),
-]
+FormatOpt = Annotated[OutputFormat, choice_option(
+    "--format", OutputFormat,
+    "Output format: table (for people), json (one document) or csv (one line per "
+    "row).", noun="format")]
+ModelOpt = Annotated[Path | None, typer.Option(
+    "--model", metavar="PATH",
+    help="Surrogate model file (stem, .npz or .json) instead of the store's current "
+         "model.")]
+ModelDirOpt = Annotated[Path | None, typer.Option(
+    "--model-dir", metavar="DIR",
+    help="Model store folder (default: $RATHEAL_HOME, else $XDG_DATA_HOME/ratheal, "
+         "else ~/.local/share/ratheal); its current model answers, else the shipped "
+         "one.")]
+PlotOpt = Annotated[Path | None, typer.Option(
+    "--plot", metavar="FILE.png", help="Also draw the figure (.png, .pdf, .svg).")]
 
 # --- a scenario, as text (validated by ratheal.cli.inputs) -----------------------------------
 
-BodyweightOpt = Annotated[
-    str | None, typer.Option("--bodyweight", metavar="G", help="Bodyweight in g (required).")
-]
-KaxOpt = Annotated[
-    str | None,
-    typer.Option("--kax", metavar="N", help="Fixator axial stiffness in N/mm (required)."),
-]
-GapOpt = Annotated[
-    str | None, typer.Option("--gap", metavar="MM", help="Fracture gap in mm (required).")
-]
-CurveDaysOpt = Annotated[
-    str | None,
-    typer.Option("--days", metavar="DAYS",
-                 help="Days of the curve: '0,7,14' or inclusive ranges '0:84:7' (default: the "
-                      "simulated days 0..84)."),
-]
+BodyweightOpt = Annotated[str | None, typer.Option(
+    "--bodyweight", metavar="G", help="Bodyweight in g (required).")]
+KaxOpt = Annotated[str | None, typer.Option(
+    "--kax", metavar="N", help="Fixator axial stiffness in N/mm (required).")]
+GapOpt = Annotated[str | None, typer.Option(
+    "--gap", metavar="MM", help="Fracture gap in mm (required).")]
+CurveDaysOpt = Annotated[str | None, typer.Option(
+    "--days", metavar="DAYS",
+    help="Days of the curve: '0,7,14' or inclusive ranges '0:84:7' (default: the "
+         "simulated days 0..84).")]
 
 # --- FE runs ---------------------------------------------------------------------------------
 
-JobsOpt = Annotated[
-    int | None,
-    typer.Option("--jobs", "-j", help="Worker processes (default: the number of cores)."),
-]
-BackendOpt = Annotated[
-    Backend,
-    choice_option("--backend", Backend, "Parallel back end: loky (local processes) or dask.",
-                  noun="backend"),
-]
-SchedulerOpt = Annotated[
-    str | None,
-    typer.Option("--scheduler", metavar="ADDRESS",
-                 help="Dask scheduler address (with --backend dask); default: a LocalCluster."),
-]
-ResolutionOpt = Annotated[
-    Resolution, choice_option("--resolution", Resolution, "Mesh resolution.", noun="resolution")
-]
-SimDaysOpt = Annotated[
-    int | None, typer.Option("--days", help="Simulated days (default: the model's 84).")
-]
-ThresholdsOpt = Annotated[
-    Thresholds,
-    choice_option("--thresholds", Thresholds,
-                  "Tissue-rule preset: rat (the calibrated defaults), paper-rat (the paper's "
-                  "values), sheep or rat-graded (graded rates); run keys include it, so "
-                  "presets never mix in a store.", noun="thresholds"),
-]
-SolverOpt = Annotated[
-    Solver,
-    choice_option("--solver", Solver, "Linear solver (auto: PARDISO where available, else "
-                  "SuperLU).", noun="solver"),
-]
+JobsOpt = Annotated[int | None, typer.Option(
+    "--jobs", "-j", help="Worker processes (default: the number of cores).")]
+BackendOpt = Annotated[Backend, choice_option(
+    "--backend", Backend, "Parallel back end: loky (local processes) or dask.",
+    noun="backend")]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", metavar="ADDRESS",
+    help="Dask scheduler address (with --backend dask); default: a LocalCluster.")]
+ResolutionOpt = Annotated[Resolution, choice_option(
+    "--resolution", Resolution, "Mesh resolution.", noun="resolution")]
+SimDaysOpt = Annotated[int | None, typer.Option(
+    "--days", help="Simulated days (default: the model's 84).")]
+ThresholdsOpt = Annotated[Thresholds, choice_option(
+    "--thresholds", Thresholds,
+    "Tissue-rule preset: rat (the calibrated defaults), paper-rat (the paper's "
+    "values), sheep or rat-graded (graded rates); run keys include it, so presets "
+    "never mix in a store.", noun="thresholds")]
+SolverOpt = Annotated[Solver, choice_option(
+    "--solver", Solver, "Linear solver (auto: PARDISO where available, else SuperLU).",
+    noun="solver")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
-RetryFailedOpt = Annotated[
-    bool, typer.Option("--retry-failed", help="Run again the runs stored as failed.")
-]
-SimulatorOpt = Annotated[
-    str | None,
-    typer.Option("--simulator", hidden=True,
-                 help="Testing only: dotted name of a simulator to call instead of the FE "
-                      "model."),
-]
+RetryFailedOpt = Annotated[bool, typer.Option(
+    "--retry-failed", help="Run again the runs stored as failed.")]
+SimulatorOpt = Annotated[str | None, typer.Option(
+    "--simulator", hidden=True,
+    help="Testing only: dotted name of a simulator to call instead of the FE model.")]
 
 # --- training --------------------------------------------------------------------------------
 
-TrainingTablesOpt = Annotated[
-    list[Path] | None,
-    typer.Option("--data", metavar="TABLE.parquet",
-                 help="Training table, repeatable: the tables are trained on together "
-                      "(default: the shipped training table and, if present, the shipped "
-                      "table of active-learning runs)."),
-]
-ValidationTableOpt = Annotated[
-    Path | None,
-    typer.Option("--validation", metavar="TABLE.parquet",
-                 help="Held-out validation table (default: the shipped one, if present)."),
-]
+TrainingTablesOpt = Annotated[list[Path] | None, typer.Option(
+    "--data", metavar="TABLE.parquet",
+    help="Training table, repeatable: the tables are trained on together (default: "
+         "the shipped training table and, if present, the shipped table of "
+         "active-learning runs).")]
+ValidationTableOpt = Annotated[Path | None, typer.Option(
+    "--validation", metavar="TABLE.parquet",
+    help="Held-out validation table (default: the shipped one, if present).")]

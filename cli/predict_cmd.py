@@ -175,13 +175,12 @@ def predict_command(
     gap: GapOpt = None,
     days: CurveDaysOpt = None,
     output_format: FormatOpt = "table",
-    plot: Annotated[
-        Path | None, typer.Option("--plot", metavar="FILE.png", help="Also draw the curve.")
-    ] = None,
-    verify: Annotated[
-        bool, typer.Option("--verify", help="Also run the FE model on this scenario (minutes) "
-                                            "and print the deviation."),
-    ] = False,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", metavar="FILE.png", help="Also draw the curve.")] = None,
+    verify: Annotated[bool, typer.Option(
+        "--verify",
+        help="Also run the FE model on this scenario (minutes) and print the "
+             "deviation.")] = False,
     model: ModelOpt = None,
     model_dir: ModelDirOpt = None,
 ) -> None:

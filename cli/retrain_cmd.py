@@ -88,37 +88,27 @@ def _print_table(report: dict[str, Any]) -> None:
 
 @app.command("retrain")
 def retrain_command(
-    budget_runs: Annotated[
-        int | None,
-        typer.Option("--budget-runs", metavar="N",
-                     help="Most new FE runs (default 8 unless --budget-minutes decides)."),
-    ] = None,
-    budget_minutes: Annotated[
-        float | None,
-        typer.Option("--budget-minutes", metavar="M",
-                     help="Wall-clock budget of the FE runs; runs that do not fit wait for the "
-                          "next retrain."),
-    ] = None,
+    budget_runs: Annotated[int | None, typer.Option(
+        "--budget-runs", metavar="N",
+        help="Most new FE runs (default 8 unless --budget-minutes decides).")] = None,
+    budget_minutes: Annotated[float | None, typer.Option(
+        "--budget-minutes", metavar="M",
+        help="Wall-clock budget of the FE runs; runs that do not fit wait for the "
+             "next retrain.")] = None,
     jobs: JobsOpt = None,
     resolution: ResolutionOpt = "default",
-    days: Annotated[
-        int | None, typer.Option("--days", help="Simulated days of the new runs (default 84).")
-    ] = None,
+    days: Annotated[int | None, typer.Option(
+        "--days", help="Simulated days of the new runs (default 84).")] = None,
     data: TrainingTablesOpt = None,
     validation: ValidationTableOpt = None,
     model_dir: ModelDirOpt = None,
-    restarts: Annotated[
-        int | None,
-        typer.Option("--restarts", help="Optimiser restarts per GP (default: as the current "
-                                        "model)."),
-    ] = None,
-    seed: Annotated[
-        int | None, typer.Option("--seed", help="Seed of the candidate pool (default: from the "
-                                                "current model's id).")
-    ] = None,
-    pool_size: Annotated[
-        int | None, typer.Option("--pool-size", help="Sobol candidates scored (default 1024).")
-    ] = None,
+    restarts: Annotated[int | None, typer.Option(
+        "--restarts", help="Optimiser restarts per GP (default: as the current model).")] = None,
+    seed: Annotated[int | None, typer.Option(
+        "--seed",
+        help="Seed of the candidate pool (default: from the current model's id).")] = None,
+    pool_size: Annotated[int | None, typer.Option(
+        "--pool-size", help="Sobol candidates scored (default 1024).")] = None,
     output_format: FormatOpt = "table",
     quiet: QuietOpt = False,
     simulator: SimulatorOpt = None,

@@ -85,16 +85,16 @@ def sensitivity_command(
     kax: KaxOpt = None,
     gap: GapOpt = None,
     sd_bodyweight: Annotated[str | None, typer.Option(
-        "--sd-bodyweight", metavar="G", help="SD of the bodyweight (default 25 g, the paper's)."
-    )] = None,
+        "--sd-bodyweight", metavar="G",
+        help="SD of the bodyweight (default 25 g, the paper's).")] = None,
     sd_gap: Annotated[str | None, typer.Option(
         "--sd-gap", metavar="MM", help="SD of the gap (default 0.1 mm, the paper's).")] = None,
     sd_offset: Annotated[str | None, typer.Option(
         "--sd-offset", metavar="MM",
-        help="SD of the pin offset (default 0.5 mm, the paper's); mapped to Kax scatter.")
-    ] = None,
-    samples: Annotated[int, typer.Option("--samples", metavar="N",
-                                         help="Monte Carlo samples.")] = 2000,
+        help="SD of the pin offset (default 0.5 mm, the paper's); mapped to Kax "
+             "scatter.")] = None,
+    samples: Annotated[int, typer.Option(
+        "--samples", metavar="N", help="Monte Carlo samples.")] = 2000,
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
     days: CurveDaysOpt = None,
     output_format: FormatOpt = "table",

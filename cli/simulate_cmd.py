@@ -114,21 +114,25 @@ def simulate_command(
     resolution: ResolutionOpt = "default",
     thresholds: ThresholdsOpt = "rat",
     stimulus_radius: Annotated[float, typer.Option(
-        help="Length scale of the tissue rules, mm: the rules see the stimuli averaged over "
-             "this radius (0 = element-wise, the default; docs/FE_CORE.md §10).")] = 0.0,
+        help="Length scale of the tissue rules, mm: the rules see the stimuli "
+             "averaged over this radius (0 = element-wise, the default; "
+             "docs/FE_CORE.md §10).")]= 0.0,
     rate_ramp_fraction: Annotated[float | None, typer.Option(
-        help="Graded rates: formation falls to 0 at the window edges and resorption rises "
-             "outside them over this fraction of each edge's scale (0 = all-or-nothing "
-             "rates; default: the --thresholds preset's value; docs/MODEL.md §7).")] = None,
+        help="Graded rates: formation falls to 0 at the window edges and resorption "
+             "rises outside them over this fraction of each edge's scale (0 = "
+             "all-or-nothing rates; default: the --thresholds preset's value; "
+             "docs/MODEL.md §7).")]= None,
     progenitor_diffusion: Annotated[float, typer.Option(
-        help="Progenitor-cell diffusion from the cortex, mm²/day: formation is scaled by the "
-             "cell density that has arrived (0 = none, the default; docs/MODEL.md §7).")]
+        help="Progenitor-cell diffusion from the cortex, mm²/day: formation is "
+             "scaled by the cell density that has arrived (0 = none, the default; "
+             "docs/MODEL.md §7).")]
     = 0.0,
     output_format: FormatOpt = "table",
-    out: Annotated[Path | None, typer.Option(help="Write the result to this file instead of "
-                                             "stdout.")] = None,
-    vtu: Annotated[Path | None, typer.Option(help="Write a ParaView time series (healing.pvd "
-                                             "+ one VTU a day) into this folder.")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="Write the result to this file instead of stdout.")] = None,
+    vtu: Annotated[Path | None, typer.Option(
+        help="Write a ParaView time series (healing.pvd + one VTU a day) into this "
+             "folder.")] = None,
     plot: PlotOpt = None,
     solver: SolverOpt = "auto",
     quiet: QuietOpt = False,

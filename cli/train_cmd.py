@@ -103,31 +103,24 @@ def train_lines(meta: dict[str, Any], has_curve_model: bool, npz_path: Path,
 @app.command("train")
 def train_command(
     data: TrainingTablesOpt = None,
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", metavar="STEM",
-                     help="Output stem: writes STEM.npz and STEM.json (default: the shipped "
-                          "model's place, surrogate/models/surrogate)."),
-    ] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", metavar="STEM",
+        help="Output stem: writes STEM.npz and STEM.json (default: the shipped "
+             "model's place, surrogate/models/surrogate).")] = None,
     validation: ValidationTableOpt = None,
-    no_validation: Annotated[
-        bool, typer.Option("--no-validation", help="Do not validate, even if a table exists.")
-    ] = False,
-    kernel: Annotated[
-        KernelChoice,
-        choice_option("--kernel", KernelChoice,
-                      "GP kernel, or auto: fit one model with each and keep the lowest "
-                      "leave-one-out median max curve error (never decided on the validation "
-                      "design).", noun="kernel", special=("auto",)),
-    ] = "auto",
+    no_validation: Annotated[bool, typer.Option(
+        "--no-validation", help="Do not validate, even if a table exists.")] = False,
+    kernel: Annotated[KernelChoice, choice_option(
+        "--kernel", KernelChoice,
+        "GP kernel, or auto: fit one model with each and keep the lowest "
+        "leave-one-out median max curve error (never decided on the validation "
+        "design).", noun="kernel", special=("auto",))] = "auto",
     restarts: Annotated[int, typer.Option("--restarts", help="Optimiser restarts per GP.")] = 5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the optimiser restarts.")] = 0,
-    curve_components: Annotated[
-        int | None, typer.Option("--curve-components",
-                                 help="Principal components of the curve model (default 5), "
-                                      "kept when it beats the sigmoid of the parameter GPs on "
-                                      "leave-one-out (0: never).")
-    ] = None,
+    curve_components: Annotated[int | None, typer.Option(
+        "--curve-components",
+        help="Principal components of the curve model (default 5), kept when it "
+             "beats the sigmoid of the parameter GPs on leave-one-out (0: never).")] = None,
     output_format: FormatOpt = "table",
 ) -> None:
     """Fit the surrogate on a training table and write the model files (.npz + .json).

@@ -50,25 +50,19 @@ def validation_lines(result: dict[str, Any], origin: str) -> list[str]:
 
 @app.command("validate")
 def validate_command(
-    data: Annotated[
-        Path | None,
-        typer.Option("--data", metavar="TABLE.parquet",
-                     help="Validation table of fresh FE runs (default: the shipped one)."),
-    ] = None,
+    data: Annotated[Path | None, typer.Option(
+        "--data", metavar="TABLE.parquet",
+        help="Validation table of fresh FE runs (default: the shipped one).")] = None,
     model: ModelOpt = None,
     model_dir: ModelDirOpt = None,
-    store: Annotated[
-        bool, typer.Option("--store", help="Store the figures in the model's .json file.")
-    ] = False,
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", metavar="FILE.json",
-                     help="Also write the JSON document (as --format json prints it) here."),
-    ] = None,
-    check: Annotated[
-        bool, typer.Option("--check", help="Exit with code 1 if a fidelity target of "
-                                           "docs/SURROGATE.md is missed.")
-    ] = False,
+    store: Annotated[bool, typer.Option(
+        "--store", help="Store the figures in the model's .json file.")] = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", metavar="FILE.json",
+        help="Also write the JSON document (as --format json prints it) here.")] = None,
+    check: Annotated[bool, typer.Option(
+        "--check",
+        help="Exit with code 1 if a fidelity target of docs/SURROGATE.md is missed.")] = False,
     output_format: FormatOpt = "table",
 ) -> None:
     """Fidelity of the surrogate against fresh FE runs it was not trained on.
