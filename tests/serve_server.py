@@ -46,6 +46,17 @@ def fetch(url: str, body: bytes | None = None, method: str | None = None,
         return exc.code, {k.lower(): v for k, v in exc.headers.items()}, exc.read()
 
 
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the test process ends, so that no server
+    outlives a killed test run."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class ServerProcess:
     """``ratheal serve`` on a free port of 127.0.0.1 (a context manager).
 
@@ -78,13 +89,15 @@ class ServerProcess:
 
     def start(self) -> ServerProcess:
         """Start the server (two tries, in case another process takes the port first)."""
+        if self.alive():
+            raise RuntimeError(f"the server is already running (PID {self.proc.pid})")
         for _ in range(2):
             self.port = free_port()
             command = [sys.executable, "-c", "from ratheal.cli.app import main; main()",
                        "serve", "--port", str(self.port), *self.args]
             with open(self.log_path, "ab") as log:
                 self.proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
-                                             env=self.env)
+                                             env=self.env, preexec_fn=_die_with_parent)
             if self._wait_ready():
                 return self
             self.stop()
@@ -122,7 +135,7 @@ class ServerProcess:
         self.proc = None
 
     def __enter__(self) -> ServerProcess:
-        return self.start()
+        return self if self.alive() else self.start()
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()

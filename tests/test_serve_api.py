@@ -246,8 +246,8 @@ def test_unknown_path_and_method_are_json_errors(server):
 
 
 def test_openapi_schema_lists_the_endpoints(server):
-    status, _, schema = get_json(server, "/openapi.json")
-    assert status == 200
+    status, headers, schema = get_json(server, "/openapi.json")
+    assert status == 200 and headers["x-ratheal-model"] == "shipped"
     assert {"/v1/predict", "/v1/predict.csv", "/v1/model", "/v1/health", "/"} <= set(
         schema["paths"])
     names = [p["name"] for p in schema["paths"]["/v1/predict"]["get"]["parameters"]]
@@ -258,6 +258,7 @@ def test_page_renders_the_form_with_units_and_ranges(server):
     status, headers, body = fetch(server.url + "/")
     html = body.decode()
     assert status == 200 and headers["content-type"].startswith("text/html")
+    assert headers["x-ratheal-model"] == "shipped"
     for text in ("Bodyweight (g)", "Kax (N/mm)", "Gap (mm)", "validity range 250–550 g",
                  "validity range 10–119 N/mm", "validity range 0.5–2 mm"):
         assert text in html

@@ -118,7 +118,8 @@ def _batch_response(served: Served, body: bytes) -> Response:
 def create_app(holder: ModelHolder) -> FastAPI:
     """The application answering with ``holder``'s model."""
     app = FastAPI(title="ratheal", summary="Callus stiffness Kc(t) of rat femur osteotomies "
-                  "from the Gaussian-process surrogate", docs_url=None, redoc_url=None)
+                  "from the Gaussian-process surrogate", docs_url=None, redoc_url=None,
+                  openapi_url=None)  # served below, with the model header
     app.state.holder = holder
     started = time.monotonic()
 
@@ -189,6 +190,10 @@ def create_app(holder: ModelHolder) -> FastAPI:
         if len(body) <= INLINE_MAX_BODY_BYTES:
             return _batch_response(served, body)
         return await run_in_threadpool(_batch_response, served, body)
+
+    @app.get("/openapi.json", include_in_schema=False)
+    async def openapi() -> Response:
+        return _json(app.openapi(), holder.current())
 
     @app.get("/", response_class=HTMLResponse, summary="The web page: form, plot, t_heal")
     async def page(request: Request) -> Response:
