@@ -109,6 +109,9 @@ def test_holder_follows_the_pointer_and_refuses_bad_models(tmp_path, synthetic_m
     with store.lock():
         store.switch(ids[0])
     assert holder.current().label == ids[0] and holder.swaps == 2
+    from ratheal.surrogate import artifact
+
+    assert len(artifact._cache) <= 1  # a long-running server does not keep every model loaded
 
 
 def test_holder_refuses_an_incompatible_format_version(tmp_path, synthetic_model, caplog):

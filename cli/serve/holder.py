@@ -27,7 +27,7 @@ import numpy as np
 from ratheal.cli.serve.cache import AnswerCache
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate.artifact import load_model, model_paths
+from ratheal.surrogate.artifact import clear_cache, load_model, model_paths
 from ratheal.surrogate.model import SurrogateModel
 from ratheal.surrogate.model_store import ModelRef, ModelStore, utc_now
 
@@ -185,6 +185,9 @@ class ModelHolder:
                 if ref.id == old.origin["id"] and ref.source == old.origin["source"]:
                     self._key = key
                     return
+                # The artifact module keeps every model it loaded; a server that swaps every
+                # night would keep them all. The served one is held here, so forget the rest.
+                clear_cache()
                 model = _load_checked(ref)
             except Exception as exc:  # noqa: BLE001 - a bad new model never stops the server
                 self._key = key
