@@ -16,38 +16,21 @@ from ratheal.cli.options import (
 )
 from ratheal.cli.output import emit_json, emit_record_csv, emit_text, fmt, note
 
-__all__ = ["train_command", "train_record", "train_lines"]
+__all__ = ["train_command", "train_lines"]
 
 
-def train_record(meta: dict[str, Any], npz_path: Path, json_path: Path) -> dict[str, Any]:
-    """``train --format json|csv``: what was fitted, with the figures of the table output."""
-    val = meta["metrics"]["validation"]
-    return {
-        "model": {"npz": str(npz_path), "json": str(json_path)},
-        "training_data": {k: v for k, v in meta["training_data"].items() if k != "provenance"},
-        "loo": {name: {k: m[k] for k in ("q2", "rmse", "unit")}
-                for name, m in meta["metrics"]["loo"].items()},
-        "loo_curves": meta["metrics"]["loo_curves"],
-        "kernel": meta["settings"].get("kernel"),
-        "kernel_selection": meta.get("kernel_selection"),
-        "band": {k: meta["band"][k] for k in ("inflation", "floor_sd_percent", "loo_coverage")},
-        "validation": None if val is None else val["summary"],
-        "meets_targets": None if val is None else val["meets_targets"],
-    }
-
-
-def _loo_lines(meta: dict[str, Any]) -> list[str]:
+def _loo_lines(report: Any) -> list[str]:
     """Leave-one-out figures of each output GP and of the kernel choice."""
     lines = []
-    for name, m in meta["metrics"]["loo"].items():
-        line = (f"  LOO {name:>2}: Q² {m['q2']:.4f}, RMSE {m['rmse']:.3g} {m['unit']}"
-                + (f", median |error| {m['median_abs_error']:.3g}"
-                   if "median_abs_error" in m else ""))
-        if m.get("q2_identified") is not None:
-            line += (f"; over the {m['n_identified']} runs with t0 ≤ the last day: Q² "
-                     f"{m['q2_identified']:.4f}, RMSE {m['rmse_identified']:.3g}")
+    for f in report.loo:
+        line = (f"  LOO {f.name:>2}: Q² {f.q2:.4f}, RMSE {f.rmse:.3g} {f.unit}"
+                + ("" if f.median_abs_error is None
+                   else f", median |error| {f.median_abs_error:.3g}"))
+        if f.q2_identified is not None:
+            line += (f"; over the {f.n_identified} runs with t0 ≤ the last day: Q² "
+                     f"{f.q2_identified:.4f}, RMSE {f.rmse_identified:.3g}")
         lines.append(line)
-    selection = meta.get("kernel_selection")
+    selection = report.kernel_selection
     if selection:
         figures = ", ".join(f"{k} {v['median_max_abs_error_percent']:.2f} %"
                             for k, v in selection["candidates"].items())
@@ -56,47 +39,42 @@ def _loo_lines(meta: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _band_lines(meta: dict[str, Any], has_curve_model: bool) -> list[str]:
+def _band_lines(report: Any) -> list[str]:
     """The curve model's choice and the band's calibration."""
-    band = meta["band"]
-    curve = band.get("curve_model") or {}
     lines = []
-    if "selection" in curve:
-        sel = curve["selection"]
-        lines.append(f"  curve model ({curve['n_components']} components): {sel['chosen']} "
-                     f"answers (LOO median max |ΔKc| curve {sel['loo_curve']:.2f} %, sigmoid "
-                     f"{sel['loo_sigmoid']:.2f} %)")
-    source = curve if has_curve_model else band
-    lines.append(f"  band: inflation {source['inflation']:.3f}, floor "
-                 f"{source['floor_sd_percent']:.3f} % (LOO coverage "
-                 f"{100 * band['loo_coverage']:.1f} %)")
-    lc = meta["metrics"]["loo_curves"]
+    choice = report.curve_choice
+    if choice is not None:
+        lines.append(f"  curve model ({choice.n_components} components): {choice.chosen} "
+                     f"answers (LOO median max |ΔKc| curve {choice.loo_curve_percent:.2f} %, "
+                     f"sigmoid {choice.loo_sigmoid_percent:.2f} %)")
+    lines.append(f"  band: inflation {report.answering_band_inflation:.3f}, floor "
+                 f"{report.answering_band_floor_sd_percent:.3f} % (LOO coverage "
+                 f"{100 * report.band['loo_coverage']:.1f} %)")
+    lc = report.loo_curves
     lines.append(f"  LOO curves: median max |ΔKc| {lc['median_max_abs_error_percent']:.2f} %, "
                  f"p90 {lc['p90_max_abs_error_percent']:.2f} %")
     return lines
 
 
-def train_lines(meta: dict[str, Any], has_curve_model: bool, npz_path: Path,
-                json_path: Path) -> list[str]:
+def train_lines(report: Any) -> list[str]:
     """The table output: data used, leave-one-out figures, band, validation, files."""
-    used = meta["training_data"]
+    used = report.training_data
     lines = [f"trained on {used['n_used']} of {used['n_rows']} runs of {used['source']} "
              f"(sha256 {used['sha256'][:12]}…; {used['n_failed']} failed, "
-             f"{sum(used['dropped'].values())} dropped)"]
-    lines += _loo_lines(meta) + _band_lines(meta, has_curve_model)
-    val = meta["metrics"]["validation"]
-    if val is not None:
-        s = val["summary"]
+             f"{report.n_dropped} dropped)"]
+    lines += _loo_lines(report) + _band_lines(report)
+    s = report.validation
+    if s is not None:
         lines.append(
             f"  validation ({s['n_scenarios']} runs): median max |ΔKc| "
             f"{s['median_max_abs_error_percent']:.2f} %, p90 {s['p90_max_abs_error_percent']:.2f}"
             f" %, median |Δt_heal| {fmt(s['median_abs_t_heal_error_days'], '.2f')} d, "
             f"coverage {100 * s['band_coverage']:.1f} %; targets met: "
-            f"{all(val['meets_targets'].values())}")
+            f"{all(report.meets_targets.values())}")
     else:
         lines.append("  validation: none (run `ratheal validate --data TABLE --model "
-                     f"{json_path.with_suffix('')} --store`)")
-    lines.append(f"wrote {npz_path} and {json_path}")
+                     f"{report.json_path.with_suffix('')} --store`)")
+    lines.append(f"wrote {report.npz_path} and {report.json_path}")
     return lines
 
 
@@ -149,13 +127,14 @@ def train_command(
         list(data) if data else default_training_tables(), out, validation=validation,
         kernels=kernels, n_restarts_optimizer=restarts, random_state=seed,
         curve_components=components)
-    meta = model.metadata
-    for name, info in meta["kernels"].items():
-        for warning in info.get("fit_warnings", []):
-            note(f"note ({name}): {warning.splitlines()[0]}")
+    from ratheal.surrogate.training_report import training_report
+
+    report = training_report(model.metadata, npz_path, json_path, model.curve is not None)
+    for name, warning in report.fit_warnings:
+        note(f"note ({name}): {warning}")
     if output_format == "json":
-        emit_json(train_record(meta, npz_path, json_path))
+        emit_json(report.to_dict())
     elif output_format == "csv":
-        emit_record_csv(train_record(meta, npz_path, json_path))
+        emit_record_csv(report.to_dict())
     else:
-        emit_text(train_lines(meta, model.curve is not None, npz_path, json_path))
+        emit_text(train_lines(report))
