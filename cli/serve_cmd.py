@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.predict_cmd import ModelDirOpt
+from ratheal.cli.options import ModelDirOpt
 
 __all__ = ["serve_command", "is_loopback", "WEB_STACK"]
 

@@ -35,12 +35,21 @@ def test_is_loopback(host, loopback):
 
 @pytest.fixture
 def fake_uvicorn(monkeypatch):
-    """uvicorn.run replaced by a recorder (nothing listens)."""
+    """uvicorn.run replaced by a recorder (nothing listens); the service's logger is put back
+    as it was (the command gives it a handler on the runner's stderr)."""
+    import logging
+
     import uvicorn
 
+    from ratheal.cli.serve.holder import LOGGER_NAME
+
+    logger = logging.getLogger(LOGGER_NAME)
+    handlers, level = list(logger.handlers), logger.level
     calls = []
     monkeypatch.setattr(uvicorn, "run", lambda app, **kw: calls.append((app, kw)))
-    return calls
+    yield calls
+    logger.handlers[:] = handlers
+    logger.setLevel(level)
 
 
 def run_serve(*args):

@@ -50,7 +50,6 @@ def configure_logging() -> None:
     handler.setFormatter(formatter)
     log.addHandler(handler)
     log.setLevel(logging.INFO)
-    log.propagate = False
 
 
 def probe_inputs() -> np.ndarray:

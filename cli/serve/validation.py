@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ratheal.cli.predict_cmd import parse_days, required_positive
+from ratheal.cli.inputs import parse_days, required_positive
 from ratheal.fe_core.errors import InputError
 from ratheal.surrogate.prediction import check_days
 
