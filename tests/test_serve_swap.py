@@ -256,3 +256,24 @@ def test_swap_under_load(tmp_path, synthetic_model):
     assert min(np.abs(x - y).max() for i, x in enumerate(curves) for y in curves[i + 1:]) > 0.5
     print(f"swap under load: {total} requests, {len(switched) - 1} swaps + 1 corrupt offer, "
           f"{elapsed:.1f} s, 0 failures")
+
+
+def test_every_worker_follows_the_store(tmp_path, synthetic_model):
+    store, ids = store_with_variants(tmp_path, synthetic_model, 2)
+    with ServerProcess(tmp_path / "server.log", args=["--workers", "2"],
+                       env={"RATHEAL_HOME": str(store.root)}) as srv:
+        pids = set()
+        deadline = time.monotonic() + 60
+        while len(pids) < 2 and time.monotonic() < deadline:  # new connections reach both
+            status, _, body = fetch(srv.url + "/v1/health")
+            assert status == 200 and json.loads(body)["model"]["id"] == ids[0]
+            pids.add(json.loads(body)["pid"])
+        assert len(pids) == 2, "the second worker never answered"
+        with store.lock():
+            store.switch(ids[1])
+        answered = []
+        deadline = time.monotonic() + 60
+        while {a["pid"] for a in answered} != pids and time.monotonic() < deadline:
+            answered.append(json.loads(fetch(srv.url + "/v1/health")[2]))
+    assert {a["model"]["id"] for a in answered} == {ids[1]}  # every answer after the switch
+    assert {a["pid"] for a in answered} == pids  # from both workers
