@@ -14,6 +14,8 @@ import sys
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+from ratheal.fe_core.files import json_ready
+
 __all__ = [
     "json_text",
     "emit_json",
@@ -31,23 +33,9 @@ __all__ = [
 ]
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and callable(value.item) and getattr(value, "ndim", None) == 0:
-        return _clean(value.item())  # numpy scalars
-    if hasattr(value, "tolist") and callable(value.tolist):
-        return _clean(value.tolist())  # numpy arrays
-    return value
-
-
 def json_text(data: Any, indent: int | None = 2) -> str:
     """``data`` as JSON text (NaN and inf become null; numpy values become plain ones)."""
-    return json.dumps(_clean(data), indent=indent, allow_nan=False)
+    return json.dumps(json_ready(data), indent=indent, allow_nan=False)
 
 
 def emit_json(data: Any, indent: int | None = 2) -> None:
@@ -83,7 +71,7 @@ def emit_table(rows: list[tuple[str, str]]) -> None:
 
 
 def _cell(value: Any) -> str:
-    value = _clean(value)
+    value = json_ready(value)
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -135,7 +123,7 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def emit_record_csv(record: dict[str, Any]) -> None:
     """Print one record as CSV: its flattened keys as the header, its values as one line."""
-    flat = flatten(_clean(record))
+    flat = flatten(json_ready(record))
     emit_csv(list(flat), [list(flat.values())])
 
 

@@ -29,6 +29,8 @@ __all__ = [
     "element_geometry",
     "element_matrices",
     "lame_parameters",
+    "strain_operator",
+    "sparse_from_local",
 ]
 
 
@@ -137,9 +139,6 @@ def strain_operator(geom: ElementGeometry) -> np.ndarray:
         op[:, row, :, i] += 0.5 * gbar[:, :, j]
         op[:, row, :, j] += 0.5 * gbar[:, :, i]
     return op.reshape(n_el, 6, 30)
-
-
-__all__ += ["strain_operator", "sparse_from_local"]
 
 
 def sparse_from_local(

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -80,11 +79,3 @@ def write_pvd(path: str | os.PathLike, entries: list[tuple[float, str]]) -> Path
     lines += ["  </Collection>", "</VTKFile>", ""]
     target.write_text("\n".join(lines))
     return target
-
-
-def strain_components(strain: np.ndarray) -> dict[str, Any]:
-    """Named per-element strain fields for export from (n, 3, 3) tensors."""
-    return {"strain": strain.reshape(strain.shape[0], 9)}
-
-
-__all__ += ["strain_components"]

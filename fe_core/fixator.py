@@ -41,6 +41,8 @@ __all__ = [
     "ifm_vector",
     "OffsetSolution",
     "solve_offset",
+    "add_block",
+    "EMPTY_GAP_MODULUS_MPA",
 ]
 
 #: Young's modulus given to healing-region elements for the "empty gap" of the Kax match (MPa).
@@ -233,6 +235,3 @@ def add_block(matrix, dofs: np.ndarray, block: np.ndarray) -> None:
             raise ValueError("fixator block outside the matrix pattern")
         positions[i] = starts[i] + j
     matrix.data[positions] += block.ravel()
-
-
-__all__ += ["add_block", "EMPTY_GAP_MODULUS_MPA"]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ratheal.fe_core.mesh import CORTEX
 from ratheal.fe_core.settings import MaterialSettings
 
 __all__ = ["mixture_properties", "element_properties", "TISSUE_CODES"]
@@ -55,11 +54,3 @@ def element_properties(
     youngs = np.array([t.youngs_modulus_mpa for t in table])[tissue]
     poisson = np.array([t.poissons_ratio for t in table])[tissue]
     return youngs, poisson
-
-
-def cortex_mask(region: np.ndarray) -> np.ndarray:
-    """Elements of the cortical fragments (never change during healing)."""
-    return region == CORTEX
-
-
-__all__ += ["cortex_mask"]

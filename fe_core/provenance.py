@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import functools
 import os
+import platform
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["package_versions", "code_revision", "MODEL_VERSION"]
+__all__ = ["package_versions", "installed_versions", "code_revision", "MODEL_VERSION"]
 
 #: Version of the healing model's numerics; part of every run key. Bump it whenever a change
 #: alters simulated curves, so that stored runs are not mistaken for current ones.
@@ -19,19 +21,33 @@ _PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "p
 
 
 @functools.cache
-def package_versions() -> dict[str, str]:
-    """Installed versions of ratheal and its numerical dependencies."""
+def _installed(names: tuple[str, ...], python: bool) -> tuple[tuple[str, str], ...]:
     # Imported here: importlib.metadata costs ~10 ms, and the query path needs only
     # MODEL_VERSION from this module.
     from importlib.metadata import PackageNotFoundError, version
 
-    found = {}
-    for name in _PACKAGES:
+    found = [("python", platform.python_version())] if python else []
+    for name in names:
         try:
-            found[name] = version(name)
+            found.append((name, version(name)))
         except PackageNotFoundError:
             continue
-    return found
+    return tuple(found)
+
+
+def installed_versions(names: Sequence[str], *, python: bool = False) -> dict[str, str]:
+    """Installed versions of the distributions ``names`` (those not installed are left out),
+    preceded by ``"python"`` if ``python`` is True; looked up once a process.
+
+    The one collector of versions: of results (:func:`package_versions`), run records and
+    tables (``ratheal.training_data.provenance.library_versions``) and surrogate models.
+    """
+    return dict(_installed(tuple(names), python))
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of ratheal and its numerical dependencies."""
+    return installed_versions(_PACKAGES)
 
 
 #: What counts as code for the revision: the four packages and the build file (git pathspecs).

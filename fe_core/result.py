@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import numpy as np
+from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing
+from ratheal.fe_core.files import json_ready
 
 __all__ = ["HealingResult", "REGIONS", "TISSUES"]
 
@@ -60,34 +62,16 @@ class HealingResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (numpy scalars turned into Python numbers)."""
-        return _plain(asdict(self))
+        return json_ready(asdict(self), nonfinite_to_none=False)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> HealingResult:
         """Inverse of :meth:`to_dict`."""
         return cls(**data)
 
-    def day_of_kc(self, level_percent: float = 90.0) -> float | None:
+    def day_of_kc(self, level_percent: float = HEALED_LEVEL_PERCENT) -> float | None:
         """First day on which Kc reaches ``level_percent`` (linear interpolation), or None."""
-        kc = np.asarray(self.kc_percent, dtype=float)
-        days = np.asarray(self.days, dtype=float)
-        above = np.nonzero(kc >= level_percent)[0]
-        if above.size == 0:
-            return None
-        i = int(above[0])
-        if i == 0:
-            return float(days[0])
-        k0, k1 = kc[i - 1], kc[i]
-        return float(days[i - 1] + (level_percent - k0) / (k1 - k0) * (days[i] - days[i - 1]))
+        day = float(first_crossing(self.days, self.kc_percent, level_percent))
+        return None if math.isnan(day) else day
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

@@ -10,8 +10,8 @@ retrain it.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import math
 import os
 import zipfile
 from pathlib import Path
@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import RathealError
+from ratheal.fe_core.files import atomic_write_bytes, atomic_write_text, json_ready
 from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.gp_numpy import NumpyGP
 from ratheal.surrogate.model import SurrogateModel
@@ -64,20 +65,6 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> tuple[Path, Path]:
     """Write ``model`` as ``STEM.npz`` + ``STEM.json``; return both paths.
 
@@ -85,10 +72,9 @@ def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> 
     an interrupted write never leaves a pair that loads.
     """
     npz_path, json_path = model_paths(path)
-    npz_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_npz = npz_path.with_name(npz_path.name + ".tmp.npz")
-    np.savez(tmp_npz, **model.to_arrays())
-    os.replace(tmp_npz, npz_path)
+    buffer = io.BytesIO()
+    np.savez(buffer, **model.to_arrays())
+    atomic_write_bytes(npz_path, buffer.getvalue())
     meta = dict(model.metadata)
     meta.update(
         {
@@ -113,9 +99,7 @@ def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> 
             },
         }
     )
-    tmp_json = json_path.with_name(json_path.name + ".tmp")
-    tmp_json.write_text(json.dumps(_plain(meta), indent=1, sort_keys=False) + "\n")
-    os.replace(tmp_json, json_path)
+    atomic_write_text(json_path, json.dumps(json_ready(meta), indent=1, sort_keys=False) + "\n")
     clear_cache()
     return npz_path, json_path
 
@@ -130,9 +114,7 @@ def store_validation(path: str | os.PathLike | None, result: dict[str, Any]) -> 
     _, json_path = model_paths(path)
     meta = json.loads(json_path.read_text())
     meta.setdefault("metrics", {})["validation"] = result
-    tmp = json_path.with_name(json_path.name + ".tmp")
-    tmp.write_text(json.dumps(_plain(meta), indent=1) + "\n")
-    os.replace(tmp, json_path)
+    atomic_write_text(json_path, json.dumps(json_ready(meta), indent=1) + "\n")
     clear_cache()
     return json_path
 

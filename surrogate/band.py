@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ratheal.surrogate.sigmoid import sigmoid_curve
+from ratheal.fe_core.curves import sigmoid
 from ratheal.surrogate.transforms import inverse_derivative, inverse_output
 
 __all__ = [
@@ -178,7 +178,7 @@ def fit_residual_sd(
 
 
 def _curve_residual(days: np.ndarray, kc: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
-    fit = sigmoid_curve(days, y[0], y[1], y[2])
+    fit = sigmoid(days, y[0], y[1], y[2])
     return fit, np.asarray(kc, dtype=float) - fit
 
 

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing, time_to_heal
 from ratheal.surrogate.band import Z95, kc_band, natural_params, t_heal_interval
 from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.gp_numpy import NumpyGP
-from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal_sigmoid
 from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
@@ -65,7 +65,7 @@ class SurrogateModel:
     metadata: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
     band_z: float = Z95
-    heal_level: float = HEAL_LEVEL_PERCENT
+    heal_level: float = HEALED_LEVEL_PERCENT
     curve: CurveBasis | None = None
 
     def predict_transformed(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,7 +162,8 @@ class SurrogateModel:
     def _assemble(self, y, y_sd, lo, hi, curves, search: float) -> dict[str, np.ndarray]:
         out = {name: y[:, j] for j, name in enumerate(OUTPUT_NAMES)}
         out.update({f"{name}_sd": y_sd[:, j] for j, name in enumerate(OUTPUT_NAMES)})
-        out["t_heal"] = t_heal_sigmoid(y[:, 0], y[:, 1], y[:, 2], self.heal_level)
+        out["t_heal"] = time_to_heal(y[:, 0], y[:, 1], y[:, 2], self.heal_level,
+                                      earliest_day=0.0)
         out["t_heal_lower"] = lo
         out["t_heal_upper"] = hi
         out["kc_mean"], out["kc_lower"], out["kc_upper"] = curves

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.files import atomic_write_text, fsync_dir
 
 if TYPE_CHECKING:  # pragma: no cover
     from ratheal.surrogate.model import SurrogateModel
@@ -135,31 +136,6 @@ def shipped_ref() -> ModelRef | None:
     if os.path.isfile(json_file) and os.path.isfile(npz_file):
         return ModelRef(SHIPPED_ID, stem, "shipped")
     return None
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - e.g. a file system without directory handles
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: temporary file, fsync, :func:`os.replace`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
 
 
 class ModelStore:
@@ -382,7 +358,7 @@ class ModelStore:
         for path in (npz, json_path):
             with open(path, "rb") as handle:
                 os.fsync(handle.fileno())
-        _fsync_dir(incoming)
+        fsync_dir(incoming)
         sha = json.loads(json_path.read_text(encoding="utf-8"))["npz_sha256"]
         model_id = self.new_model_id(sha)
         final = self.model_dir(model_id)
@@ -390,7 +366,7 @@ class ModelStore:
             model_id = f"{model_id}-{uuid.uuid4().hex[:4]}"
             final = self.model_dir(model_id)
         os.rename(incoming, final)
-        _fsync_dir(self.models_dir)
+        fsync_dir(self.models_dir)
         ref = ModelRef(model_id, final / MODEL_FILE_STEM, "store")
         load_model(ref.stem)  # it must load back
         return ref

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import math
 import os
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import InputError, require_positive
+from ratheal.fe_core.files import json_ready
 from ratheal.fe_core.provenance import MODEL_VERSION
 from ratheal.fe_core.scenario import VALIDITY_RANGE
 from ratheal.surrogate.artifact import load_model
@@ -141,23 +141,6 @@ class Prediction:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict: arrays become lists, NaN becomes None."""
         return {f.name: json_ready(getattr(self, f.name)) for f in fields(self)}
-
-
-def json_ready(value: Any) -> Any:
-    """Nested dicts/lists/arrays/numpy scalars as plain JSON values (NaN and ±inf → None)."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind == "f":
-            return np.where(np.isfinite(value), value, None).tolist()
-        return value.tolist()
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _positive_array(name: str, value: Any) -> tuple[np.ndarray, bool]:

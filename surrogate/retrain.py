@@ -34,9 +34,10 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.files import atomic_write_text, json_ready
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
-from ratheal.surrogate.model_store import ModelRef, ModelStore, atomic_write_text, utc_now
+from ratheal.surrogate.model_store import ModelRef, ModelStore, utc_now
 
 __all__ = [
     "DEFAULT_BUDGET_RUNS",
@@ -267,7 +268,7 @@ class RetrainReport:
     def history_entry(self) -> dict[str, Any]:
         """The history line: no per-run details."""
         plan = {k: v for k, v in self.plan.items() if k in ("id", "based_on", "size", "resumed")}
-        return _clean({
+        return json_ready({
             "event": "retrain",
             "date_utc": self.date_utc,
             "plan": plan,
@@ -290,7 +291,7 @@ class RetrainReport:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready report (the ``ratheal retrain --format json`` output)."""
-        return _clean({
+        return json_ready({
             "date_utc": self.date_utc,
             "store": self.store,
             "plan": self.plan,
@@ -307,18 +308,6 @@ class RetrainReport:
             "warnings": self.warnings,
             "seconds": self.seconds,
         })
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 #: Validation figures kept in reports and the history.
@@ -353,7 +342,7 @@ def _plans(store: ModelStore, settings_key: str, simulator: str) -> list[dict[st
 
 
 def _write_plan(store: ModelStore, plan: dict[str, Any]) -> None:
-    atomic_write_text(_plan_path(store, plan["id"]), json.dumps(_clean(plan), indent=1) + "\n")
+    atomic_write_text(_plan_path(store, plan["id"]), json.dumps(json_ready(plan), indent=1) + "\n")
 
 
 def _scenario(d: dict[str, Any]) -> Scenario:
@@ -573,7 +562,7 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
     _stage("validated", progress, f"validated on {len(validation)} held-out runs: "
                                   + ("promote" if promoted else "keep the current model"))
 
-    candidate.metadata["retrain"] = _clean({
+    candidate.metadata["retrain"] = json_ready({
         "date_utc": date, "based_on": current_id, "plan": plan["id"],
         "runs_added": runs_added, "store_runs": training["store_runs"],
         "base_table": training["base_table"], "validation_table": str(validation_path),

@@ -25,8 +25,7 @@ import math
 
 import numpy as np
 
-from ratheal.surrogate.sigmoid import logistic, sigmoid_curve, sigmoid_jacobian
-from ratheal.training_data.fitting import DEFAULT_BOUNDS
+from ratheal.fe_core.curves import SIGMOID_BOUNDS, logistic, sigmoid, sigmoid_jacobian
 
 __all__ = ["fit_sigmoid_batch", "start_points", "parameter_gain"]
 
@@ -67,7 +66,7 @@ def _jacobian(days, p):
 
 
 def _cost(days, y, p):
-    r = sigmoid_curve(days, p[:, 0], p[:, 1], p[:, 2]) - y
+    r = sigmoid(days, p[:, 0], p[:, 1], p[:, 2]) - y
     return 0.5 * np.einsum("ij,ij->i", r, r)
 
 
@@ -158,7 +157,7 @@ def _levenberg_marquardt_one(days, y, p, low, high, max_iterations, rtol, xtol=1
     lam = 1e-3
     jac = np.empty((3, days.shape[0]))
     for _ in range(max_iterations):
-        slope = a * s * (1.0 - s) / b  # dKc/dt, as sigmoid.sigmoid_jacobian
+        slope = a * s * (1.0 - s) / b  # dKc/dt, as curves.sigmoid_jacobian
         jac[0] = s
         np.multiply(slope, u, out=jac[1])
         jac[1] *= -1.0
@@ -191,7 +190,7 @@ def fit_sigmoid_batch(
     curves: np.ndarray,
     *,
     starts: np.ndarray | None = None,
-    bounds=DEFAULT_BOUNDS,
+    bounds=SIGMOID_BOUNDS,
     max_iterations: int = 100,
     rtol: float = 1e-10,
 ) -> tuple[np.ndarray, np.ndarray]:

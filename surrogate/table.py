@@ -1,8 +1,9 @@
 """Reading a training or validation table into plain arrays (training side; uses pandas).
 
-The table is the training-data store's (one row per FE run; columns listed in
-:data:`REQUIRED_COLUMNS`). :func:`load_table` is the one place that reads it: when
-``ratheal.training_data.store.load_training_table`` lands, it becomes a one-line switch.
+The table is the training-data store's (one row per FE run; the surrogate reads the columns
+:data:`REQUIRED_COLUMNS`). :func:`load_table` reads it through the store's checked reader
+(:func:`ratheal.training_data.store.load_table`: table hash against its provenance file,
+columns), and finds the shipped tables where the store keeps them.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from ratheal.fe_core.curves import time_to_heal
 from ratheal.fe_core.errors import RathealError
-from ratheal.surrogate.sigmoid import t_heal_sigmoid
 from ratheal.surrogate.transforms import INPUT_NAMES, OUTPUT_NAMES
+from ratheal.training_data.store import load_table as read_table
+from ratheal.training_data.store import shipped_table_path
 
 __all__ = [
     "REQUIRED_COLUMNS",
@@ -37,14 +40,13 @@ REQUIRED_COLUMNS = (
 #: Provenance columns summarised into the model's metadata when present.
 PROVENANCE_COLUMNS = ("settings_hash", "model_version", "code_revision", "resolution")
 
-_DATA_DIR = Path(__file__).resolve().parent.parent / "training_data" / "data"
 #: The shipped training table (``ratheal.training_data``'s ``data/train.parquet``).
-DEFAULT_TRAINING_TABLE = _DATA_DIR / "train.parquet"
+DEFAULT_TRAINING_TABLE = shipped_table_path("train")
 #: The shipped validation table (``data/validation.parquet``).
-DEFAULT_VALIDATION_TABLE = _DATA_DIR / "validation.parquet"
+DEFAULT_VALIDATION_TABLE = shipped_table_path("validation")
 #: The shipped table of the runs chosen by active learning (``data/active.parquet``, design
 #: ``designs/active.csv``); trained on together with the training table when present.
-DEFAULT_ACTIVE_TABLE = _DATA_DIR / "active.parquet"
+DEFAULT_ACTIVE_TABLE = shipped_table_path("active")
 
 
 def default_training_tables() -> list[Path]:
@@ -138,7 +140,8 @@ def load_table(source: Any):
     Raises
     ------
     RathealError
-        If the file does not exist or cannot be read.
+        If the file does not exist, cannot be read, fails its hash check or lacks a column of
+        :data:`REQUIRED_COLUMNS`.
     """
     import pandas as pd
 
@@ -154,18 +157,7 @@ def load_table(source: Any):
         if "run_key" in joined.columns:
             joined = joined.drop_duplicates("run_key", keep="first", ignore_index=True)
         return joined
-    path = Path(source)
-    if not path.is_file():
-        raise RathealError(
-            f"table {path} not found: produce it with the training-data pipeline, "
-            "or pass the path of an existing table (--data PATH)"
-        )
-    # One-line switch once the store exists (ratheal.training_data.store):
-    #   return load_training_table(path)
-    try:
-        return pd.read_parquet(path)
-    except Exception as exc:  # noqa: BLE001 - any reader failure is the file's fault
-        raise RathealError(f"cannot read table {path}: {exc}") from exc
+    return read_table(Path(source), columns=REQUIRED_COLUMNS)
 
 
 def curve_table(source: Any, *, require_fit: bool = True) -> CurveTable:
@@ -217,7 +209,7 @@ def curve_table(source: Any, *, require_fit: bool = True) -> CurveTable:
         if has_t_heal:
             t_heal = float(row.t_heal_days) if row.t_heal_days is not None else np.nan
         else:
-            t_heal = float(t_heal_sigmoid(y[0], y[1], y[2]))
+            t_heal = float(time_to_heal(y[0], y[1], y[2], earliest_day=0.0))
         keep.append((row.run_key, x, y, t_heal))
         days_list.append(days[order])
         kc_list.append(kc[order])

@@ -9,7 +9,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -17,8 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from ratheal.fe_core.curves import (
+    HEALED_LEVEL_PERCENT,
+    SIGMOID_BOUNDS,
+    first_crossing,
+    time_to_heal,
+)
 from ratheal.fe_core.errors import RathealError
-from ratheal.fe_core.provenance import code_revision
+from ratheal.fe_core.provenance import code_revision, installed_versions
 from ratheal.surrogate.artifact import FORMAT_VERSION, save_model
 from ratheal.surrogate.band import (
     Z95,
@@ -33,11 +38,9 @@ from ratheal.surrogate.band import (
 from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
 from ratheal.surrogate.fidelity import curve_fidelity, loo_metrics, summarize, validate
 from ratheal.surrogate.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
-from ratheal.surrogate.sigmoid import HEAL_LEVEL_PERCENT, first_crossing, t_heal_sigmoid
 from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch
 from ratheal.surrogate.table import CurveTable, curve_table
 from ratheal.surrogate.transforms import OUTPUT_NAMES
-from ratheal.training_data.fitting import DEFAULT_BOUNDS
 
 __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE",
            "CURVE_COMPONENTS"]
@@ -50,22 +53,12 @@ CURVE_COMPONENTS = DEFAULT_CURVE_COMPONENTS
 
 def provenance() -> dict[str, Any]:
     """ratheal version, package versions and code revision of the training process."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    def ver(name: str) -> str | None:
-        try:
-            return version(name)
-        except PackageNotFoundError:
-            return None
-
+    names = ("numpy", "scipy", "scikit-learn", "pandas", "pyarrow")
+    found = installed_versions(("ratheal", *names), python=True)
     return {
-        "ratheal_version": ver("ratheal") or "0+unknown",
+        "ratheal_version": found.get("ratheal") or "0+unknown",
         "code_revision": code_revision(),
-        "package_versions": {
-            "python": platform.python_version(),
-            **{name: ver(name) for name in ("numpy", "scipy", "scikit-learn", "pandas",
-                                            "pyarrow")},
-        },
+        "package_versions": {"python": found["python"], **{n: found.get(n) for n in names}},
     }
 
 
@@ -80,7 +73,7 @@ def _common_days(data: CurveTable) -> np.ndarray:
 def _identified(data: CurveTable, days: np.ndarray) -> np.ndarray:
     """Runs whose sigmoid the FE curve determines: half-rise day t0 within the simulated days
     and the plateau a below its fit bound."""
-    a_max = DEFAULT_BOUNDS[0][1]
+    a_max = SIGMOID_BOUNDS[0][1]
     return (data.params[:, 2] <= float(days[-1])) & (data.params[:, 0] < 0.99 * a_max)
 
 
@@ -130,13 +123,14 @@ def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
         ym, ys = y_loo[i : i + 1], y_sd_loo[i : i + 1]
         m, lo, hi, _ = kc_band(d, ym, ys, **band)
         early, late = t_heal_interval(ym, ys, horizon=T_HEAL_SEARCH_FACTOR * float(d.max()),
-                                      level=HEAL_LEVEL_PERCENT, **band)
+                                      level=HEALED_LEVEL_PERCENT, **band)
         means.append(m[0])
         lowers.append(lo[0])
         uppers.append(hi[0])
         t_lo.append(early[0])
         t_hi.append(late[0])
-    t_pred = t_heal_sigmoid(y_loo[:, 0], y_loo[:, 1], y_loo[:, 2], HEAL_LEVEL_PERCENT)
+    t_pred = time_to_heal(y_loo[:, 0], y_loo[:, 1], y_loo[:, 2], HEALED_LEVEL_PERCENT,
+                          earliest_day=0.0)
     return curve_fidelity(data.days, data.kc, means, lowers, uppers, data.t_heal, t_pred,
                           np.array(t_lo), np.array(t_hi))
 
@@ -144,10 +138,10 @@ def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
 def _loo_curve_model_records(data, days, loo_band, loo_params) -> list[dict[str, Any]]:
     """LOO fidelity records of the curve model (curves, band, and t_heal of their fits)."""
     mean, lower, upper = loo_band
-    t_pred = t_heal_sigmoid(loo_params[:, 0], loo_params[:, 1], loo_params[:, 2],
-                            HEAL_LEVEL_PERCENT)
-    early = first_crossing(days, upper, HEAL_LEVEL_PERCENT)
-    late = first_crossing(days, lower, HEAL_LEVEL_PERCENT)
+    t_pred = time_to_heal(loo_params[:, 0], loo_params[:, 1], loo_params[:, 2],
+                          HEALED_LEVEL_PERCENT, earliest_day=0.0)
+    early = first_crossing(days, upper, HEALED_LEVEL_PERCENT)
+    late = first_crossing(days, lower, HEALED_LEVEL_PERCENT)
     return curve_fidelity(data.days, data.kc, list(mean), list(lower), list(upper),
                           data.t_heal, t_pred, early, late)
 

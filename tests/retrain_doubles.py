@@ -17,10 +17,10 @@ import time
 import numpy as np
 from surrogate_synth import truth
 
+from ratheal.fe_core.curves import sigmoid
 from ratheal.fe_core.result import REGIONS, HealingResult
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_to_dict
-from ratheal.surrogate.sigmoid import sigmoid_curve
 
 __all__ = ["truth_simulate", "SIMULATOR"]
 
@@ -41,7 +41,7 @@ def truth_simulate(scenario: Scenario, settings: ModelSettings) -> HealingResult
     b *= np.exp(0.01 * rng.standard_normal())
     t0 *= np.exp(0.01 * rng.standard_normal())
     days = np.arange(settings.days + 1, dtype=float)
-    base = sigmoid_curve(days, a, b, t0)
+    base = sigmoid(days, a, b, t0)
     s = base / a
     kc = np.maximum(base + 4.0 * s * (1 - s) * np.sin(2 * np.pi * days / 28
                                                       + rng.uniform(0, 2 * np.pi)), 0.0)

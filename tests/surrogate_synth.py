@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import curve_fit
 
+from ratheal.fe_core.curves import sigmoid, time_to_heal
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate.sigmoid import sigmoid_curve, t_heal_sigmoid
 from ratheal.surrogate.transforms import ifm_mm
 
 __all__ = [
@@ -69,7 +69,7 @@ def lhs_inputs(n: int, seed: int) -> np.ndarray:
 
 
 def _sigmoid(t, a, b, t0):
-    return sigmoid_curve(t, a, b, t0)
+    return sigmoid(t, a, b, t0)
 
 
 def make_table(
@@ -108,7 +108,7 @@ def make_table(
         a_fe = a + jitter * 0.5 * rng.standard_normal()
         b_fe = b * np.exp(jitter * 0.01 * rng.standard_normal())
         t0_fe = t0 * np.exp(jitter * 0.01 * rng.standard_normal())
-        base = sigmoid_curve(DAYS, a_fe, b_fe, t0_fe)
+        base = sigmoid(DAYS, a_fe, b_fe, t0_fe)
         s = base / a_fe
         if skew_power:
             uk = np.log(kax / 10.0) / _LOG_KAX
@@ -121,8 +121,9 @@ def make_table(
         kc[0] = max(kc[0], 0.0)
         popt, _ = curve_fit(_sigmoid, DAYS, kc, p0=(a_fe, b_fe, t0_fe), maxfev=2000)
         fa, fb, ft0 = (float(v) for v in popt)
-        err = np.abs(kc - sigmoid_curve(DAYS, fa, fb, ft0))
-        t_heal = float(t_heal_sigmoid(fa, fb, ft0))  # the dataset's rule: sigmoid's 90 % day
+        err = np.abs(kc - sigmoid(DAYS, fa, fb, ft0))
+        # the dataset's rule: sigmoid's 90 % day
+        t_heal = float(time_to_heal(fa, fb, ft0, earliest_day=0.0))
         rows.append(_row(f"syn-{seed}-{i:04d}", bw, kax, gap, "done", kc, fa, fb, ft0, err, t_heal))
     for j in range(n_failed):
         bw, kax, gap = inputs[j % len(inputs)]

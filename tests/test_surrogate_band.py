@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from surrogate_synth import DAYS, lhs_inputs, make_table, synthetic_tables, trained_synthetic
 
+from ratheal.fe_core.curves import first_crossing, sigmoid, time_to_heal
 from ratheal.surrogate.band import (
     Z95,
     band_coverage,
@@ -16,7 +17,6 @@ from ratheal.surrogate.band import (
     t_heal_interval,
 )
 from ratheal.surrogate.fidelity import TARGETS, check_targets, validate
-from ratheal.surrogate.sigmoid import first_crossing, sigmoid_curve, t_heal_sigmoid
 from ratheal.surrogate.table import curve_table
 
 
@@ -28,7 +28,7 @@ def test_delta_method_sd_matches_monte_carlo_for_small_parameter_sds():
     rng = np.random.default_rng(0)
     for i in range(2):
         draws = y[i] + y_sd[i] * rng.standard_normal((20000, 3))
-        mc = sigmoid_curve(days, draws[:, 0], draws[:, 1], draws[:, 2]).std(axis=0)
+        mc = sigmoid(days, draws[:, 0], draws[:, 1], draws[:, 2]).std(axis=0)
         busy = mc > 0.2  # where the curve is uncertain at all
         np.testing.assert_allclose(sd[i, busy], mc[busy], rtol=0.06)
 
@@ -117,7 +117,7 @@ def test_t_heal_interval_matches_a_brute_force_crossing():
     assert np.isnan(late).any() and np.isfinite(late).any()
     np.testing.assert_allclose(early, ref_early, atol=2e-3)
     np.testing.assert_allclose(late, ref_late, atol=2e-3)
-    t_mean = t_heal_sigmoid(y[:, 0], y[:, 1], y[:, 2])
+    t_mean = time_to_heal(y[:, 0], y[:, 1], y[:, 2], earliest_day=0.0)
     both = np.isfinite(early) & np.isfinite(late) & np.isfinite(t_mean)
     assert np.all((early[both] <= t_mean[both]) & (t_mean[both] <= late[both]))
 

@@ -21,10 +21,10 @@ from surrogate_synth import (
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
+from ratheal.fe_core.curves import sigmoid
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.result import HealingResult
 from ratheal.surrogate import load_model, save_model
-from ratheal.surrogate.sigmoid import sigmoid_curve
 
 app_module.load_commands()
 runner = CliRunner()
@@ -134,7 +134,7 @@ def test_verify_reports_the_deviation_from_a_fresh_fe_run(stem, monkeypatch):
     from ratheal.fe_core import healing_loop
 
     def fake_simulate(scenario, progress=None):  # stands in for the FE model: sigmoid + 2 %
-        kc = sigmoid_curve(DAYS, 105.0, 4.0, 21.0) + 2.0
+        kc = sigmoid(DAYS, 105.0, 4.0, 21.0) + 2.0
         return HealingResult(scenario=scenario.to_dict(), days=DAYS.tolist(),
                              kc_percent=kc.tolist(), kc_by_axis={}, fractions={}, ifm_mm=[],
                              initial_ifm_mm=scenario.initial_ifm_mm,
@@ -149,7 +149,7 @@ def test_verify_reports_the_deviation_from_a_fresh_fe_run(stem, monkeypatch):
     # The synthetic training runs carry another settings hash than the default FE settings.
     assert "--verify runs the FE model with the default settings" in result.stderr
     pred = load_model(stem).evaluate(np.array([[400.0, 50.0, 1.0]]), DAYS.astype(float))
-    expected = np.abs(pred["kc_mean"][0] - (sigmoid_curve(DAYS, 105.0, 4.0, 21.0) + 2.0)).max()
+    expected = np.abs(pred["kc_mean"][0] - (sigmoid(DAYS, 105.0, 4.0, 21.0) + 2.0)).max()
     assert verify["max_abs_error_percent"] == pytest.approx(expected)
     assert 0.0 <= verify["band_coverage"] <= 1.0 and verify["t_heal_fe_days"] > 0
 

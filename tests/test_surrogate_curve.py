@@ -13,11 +13,11 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from surrogate_synth import DAYS, grid_inputs, lhs_inputs, make_table
 
+from ratheal.fe_core.curves import sigmoid
 from ratheal.surrogate.artifact import load_model, save_model
 from ratheal.surrogate.curve_estimator import CurveGP
 from ratheal.surrogate.estimator import GPSurrogate
 from ratheal.surrogate.prediction import predict
-from ratheal.surrogate.sigmoid import sigmoid_curve
 from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.table import curve_table
 from ratheal.surrogate.training import train_surrogate
@@ -87,12 +87,12 @@ def test_closed_form_loo_curve_equals_refitting_without_the_run():
 
 def test_batch_sigmoid_fit_agrees_with_the_datasets_scipy_fit():
     data, _ = _curve_estimator()
-    late = sigmoid_curve(DAYS, 150.0, 15.0, 110.0)  # rises after the horizon: a flat valley
+    late = sigmoid(DAYS, 150.0, 15.0, 110.0)  # rises after the horizon: a flat valley
     curves = np.vstack([np.stack(data.kc), late])
     params, cost = fit_sigmoid_batch(DAYS.astype(float), curves)
     for y, p, c in zip(curves, params, cost, strict=True):
         ref = fit_sigmoid(DAYS, y)
-        ref_cost = 0.5 * np.sum((sigmoid_curve(DAYS, ref.a, ref.b, ref.t0) - y) ** 2)
+        ref_cost = 0.5 * np.sum((sigmoid(DAYS, ref.a, ref.b, ref.t0) - y) ** 2)
         assert c <= ref_cost * (1 + 1e-6) + 1e-12
         t_ref, t = ref.t_heal_days, time_to_heal(*p)
         assert np.isfinite(t) == np.isfinite(t_ref)
@@ -117,7 +117,7 @@ def test_single_start_fit_from_a_nearby_fit_reaches_the_same_optimum():
 def test_parameter_gain_matches_finite_differences():
     p = np.array([[95.0, 5.0, 25.0], [110.0, 8.0, 40.0]])
     days = DAYS.astype(float)
-    base = sigmoid_curve(days, p[:, 0], p[:, 1], p[:, 2])
+    base = sigmoid(days, p[:, 0], p[:, 1], p[:, 2])
     gain = parameter_gain(days, p)
     delta = 0.05 * np.sin(days / 9.0)
     moved, _ = fit_sigmoid_batch(days, base + delta, starts=p)
@@ -158,7 +158,7 @@ def test_curve_model_prediction_is_consistent(tmp_path):
     # Days after the simulated horizon: the fitted sigmoid, continuing the curve.
     later = predict(400.0, 40.0, 1.0, days=[84.0, 100.0], model=model)
     assert later.kc_mean[0] == pytest.approx(pred.kc_mean[-1])
-    assert later.kc_mean[1] == pytest.approx(sigmoid_curve(100.0, ref.a, ref.b, ref.t0),
+    assert later.kc_mean[1] == pytest.approx(sigmoid(100.0, ref.a, ref.b, ref.t0),
                                              rel=1e-4)
     stem = tmp_path / "curve-model"
     save_model(model, stem)

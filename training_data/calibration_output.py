@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.files import atomic_write_bytes, json_ready
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
-from ratheal.training_data.runs import atomic_write_bytes
 from ratheal.training_data.targets import TargetSet, target_weights
 from ratheal.training_data.thresholds import (
     DESIGN_DIGITS,
@@ -329,16 +329,6 @@ def _design_summary(d: DesignScore) -> dict[str, Any]:
             "mean_abs_z": None if math.isnan(d.mean_abs_z) else d.mean_abs_z}
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
-
-
 def best_document(result: CalibrationResult) -> dict[str, Any]:
     """The content of ``best.json``."""
     targets = result.targets
@@ -369,7 +359,7 @@ def best_document(result: CalibrationResult) -> dict[str, Any]:
                        "run_keys": best.run_keys}
         doc["runners_up"] = [_design_summary(d) for d in result.ranking[1:1 + RUNNERS_UP]
                              if d.status == DONE]
-    return _clean(doc)
+    return json_ready(doc)
 
 
 def write_outputs(result: CalibrationResult, folder: Path) -> dict[str, Path]:

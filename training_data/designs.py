@@ -27,8 +27,9 @@ from pathlib import Path
 
 from ratheal.fe_core.csv_rows import read_csv_rows
 from ratheal.fe_core.errors import InputError
+from ratheal.fe_core.files import atomic_write_bytes
 from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
-from ratheal.training_data.runs import RunStore, atomic_write_bytes
+from ratheal.training_data.runs import RunStore
 
 __all__ = [
     "DESIGN_COLUMNS",

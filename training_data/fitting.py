@@ -1,13 +1,10 @@
 """Sigmoid fits of simulated callus-stiffness curves and the time to heal (docs/MODEL.md §10).
 
-Each curve Kc(t) (% of intact) is summarised by
-
-    Kc(t) = a / (1 + exp(-(t - t0) / b))
-
-with ``a`` the plateau (% of intact), ``t0`` the half-rise day and ``b`` the rise time (days)
-[paper, Eq. 4; the exact form is assumed from the parameter names]. The time to heal is the day
-on which the sigmoid reaches 90 % of intact, ``t_H = t0 - b ln(a / 90 - 1)`` for ``a > 90``
-[paper].
+Each curve Kc(t) (% of intact) is summarised by the least-squares fit of the healing sigmoid
+Kc(t) = a / (1 + exp(-(t - t0) / b)) (:func:`ratheal.fe_core.curves.sigmoid`); the time to heal
+is the day on which the sigmoid reaches 90 % of intact
+(:func:`ratheal.fe_core.curves.time_to_heal`). ``sigmoid``, ``time_to_heal`` and
+``HEALED_LEVEL_PERCENT`` are importable from here as well.
 
 Curves whose plateau is at most 90 % never heal by this definition: their ``t_heal_days`` is
 ``NaN`` (not ``inf``: NaN survives parquet, pandas and JSON without special cases, and a
@@ -24,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, SIGMOID_BOUNDS, sigmoid, time_to_heal
 from ratheal.fe_core.errors import InputError
 
 __all__ = [
@@ -35,15 +33,8 @@ __all__ = [
     "fit_sigmoid",
 ]
 
-#: Kc level (% of intact) that defines "healed" [paper].
-HEALED_LEVEL_PERCENT = 90.0
-
-#: Bounds of (a, b, t0): a in % of intact, b and t0 in days.
-DEFAULT_BOUNDS: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
-    (0.0, 300.0),
-    (0.05, 100.0),
-    (-50.0, 500.0),
-)
+#: Bounds of (a, b, t0) of the fit: a in % of intact, b and t0 in days.
+DEFAULT_BOUNDS = SIGMOID_BOUNDS
 
 
 @dataclass(frozen=True)
@@ -93,33 +84,6 @@ class SigmoidFit:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict of all fields."""
         return asdict(self)
-
-
-def sigmoid(days: ArrayLike, a: float, b: float, t0: float) -> np.ndarray:
-    """Kc(t) = a / (1 + exp(-(t - t0) / b)), evaluated without overflow warnings."""
-    t = np.asarray(days, dtype=float)
-    z = np.clip(-(t - t0) / b, -700.0, 700.0)
-    return a / (1.0 + np.exp(z))
-
-
-def time_to_heal(a: float, b: float, t0: float, level: float = HEALED_LEVEL_PERCENT) -> float:
-    """Day on which the sigmoid reaches ``level`` % of intact; NaN if it never does (a <= level).
-
-    Parameters
-    ----------
-    a, b, t0 : float
-        Sigmoid parameters (see :func:`sigmoid`).
-    level : float
-        Stiffness level in % of intact (default 90 [paper]).
-
-    Returns
-    -------
-    float
-        ``t0 - b ln(a / level - 1)``, or ``NaN`` when ``a <= level`` or a parameter is not finite.
-    """
-    if not all(math.isfinite(v) for v in (a, b, t0)) or a <= level:
-        return float("nan")
-    return float(t0 - b * math.log(a / level - 1.0))
 
 
 def _starts(
@@ -226,7 +190,7 @@ def fit_sigmoid(
     a, b, t0 = (float(v) for v in best.x)
     errors = np.abs(residual(best.x))
     finite = all(math.isfinite(v) for v in (a, b, t0))
-    t_heal = time_to_heal(a, b, t0, level)
+    t_heal = float(time_to_heal(a, b, t0, level))
     return SigmoidFit(
         a=a,
         b=b,

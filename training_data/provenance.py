@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import importlib
 import json
-import platform
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from ratheal.fe_core.provenance import code_revision
+from ratheal.fe_core.provenance import MODEL_VERSION, code_revision, installed_versions
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash
 
@@ -75,32 +71,10 @@ def run_key(
 
 
 def model_version() -> str:
-    """Version of the simulation model: ``MODEL_VERSION`` of ``ratheal.fe_core.provenance`` (or
-    of ``ratheal.fe_core``), else the installed ratheal version."""
-    for module in ("ratheal.fe_core.provenance", "ratheal.fe_core"):
-        try:
-            declared = getattr(importlib.import_module(module), "MODEL_VERSION", None)
-        except ModuleNotFoundError:
-            continue
-        if declared:
-            return str(declared)
-    try:
-        return version("ratheal")
-    except PackageNotFoundError:  # pragma: no cover - uninstalled source tree
-        return "0+unknown"
-
-
-@functools.cache
-def _versions() -> tuple[tuple[str, str], ...]:
-    found = [("python", platform.python_version())]
-    for name in LIBRARIES:
-        try:
-            found.append((name, version(name)))
-        except PackageNotFoundError:
-            continue
-    return tuple(found)
+    """Version of the simulation model: :data:`ratheal.fe_core.provenance.MODEL_VERSION`."""
+    return MODEL_VERSION
 
 
 def library_versions() -> dict[str, str]:
     """Python and library versions of this process, e.g. ``{"python": "3.11.7", ...}``."""
-    return dict(_versions())
+    return installed_versions(LIBRARIES, python=True)

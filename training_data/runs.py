@@ -23,22 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from ratheal.fe_core.errors import RathealError
+from ratheal.fe_core.files import atomic_write_bytes
 
-__all__ = ["RunStore", "StoreBusyError", "atomic_write_bytes"]
+__all__ = ["RunStore", "StoreBusyError"]
 
 
 class StoreBusyError(RathealError):
     """Another process is writing to the same store."""
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 class RunStore:

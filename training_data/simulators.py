@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from types import ModuleType
-from typing import Any
 
 from ratheal.fe_core.result import HealingResult
 from ratheal.fe_core.scenario import Scenario
@@ -34,45 +32,29 @@ DEFAULT_SIMULATOR = "ratheal.training_data.simulators:fe_simulate"
 
 
 def real_simulator() -> Simulator:
-    """``ratheal.fe_core.simulate``, imported now.
-
-    Accepts both layouts: a function ``simulate`` exported by ``ratheal.fe_core``, or a
-    module ``ratheal.fe_core.simulate`` holding a function ``simulate``.
+    """The FE healing simulation, ``ratheal.fe_core.simulate``, imported now.
 
     Raises
     ------
     ImportError
-        If the FE core has no ``simulate`` yet.
+        If the simulator or one of its libraries cannot be imported.
     """
-    package = importlib.import_module("ratheal.fe_core")
-    found: Any = getattr(package, "simulate", None)
-    if found is None:
-        try:
-            found = importlib.import_module("ratheal.fe_core.simulate")
-        except ModuleNotFoundError as exc:
-            if exc.name != "ratheal.fe_core.simulate":
-                raise  # a real import error inside the simulator: do not hide it
-            raise ImportError("ratheal.fe_core.simulate does not exist (yet)") from None
-    if isinstance(found, ModuleType):
-        found = getattr(found, "simulate", None)
-    if not callable(found):
-        raise ImportError("ratheal.fe_core.simulate is not a callable")
-    return found
+    from ratheal.fe_core.healing_loop import simulate
+
+    return simulate
 
 
 def real_simulator_available() -> bool:
-    """Whether ``ratheal.fe_core.simulate`` exists (import errors inside it still raise)."""
+    """Whether the FE simulator can be imported in this environment."""
     try:
         real_simulator()
-    except ImportError as exc:
-        if "does not exist" in str(exc) or "not a callable" in str(exc):
-            return False
-        raise
+    except ImportError:
+        return False
     return True
 
 
 def fe_simulate(scenario: Scenario, settings: ModelSettings) -> HealingResult:
-    """Run the FE healing simulation (imports ``ratheal.fe_core.simulate`` on first use)."""
+    """Run the FE healing simulation (imported on first use, so that naming it is cheap)."""
     return real_simulator()(scenario, settings)
 
 

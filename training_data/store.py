@@ -20,11 +20,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.files import atomic_write_bytes, json_ready
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
 from ratheal.training_data.designs import Design
 from ratheal.training_data.fitting import DEFAULT_BOUNDS, HEALED_LEVEL_PERCENT, SigmoidFit
 from ratheal.training_data.provenance import code_revision, library_versions
-from ratheal.training_data.runs import RunStore, atomic_write_bytes
+from ratheal.training_data.runs import RunStore
 from ratheal.training_data.worker import DONE, FAILED
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -46,6 +47,7 @@ __all__ = [
     "consolidate",
     "fit_summary",
     "load_table",
+    "shipped_table_path",
     "load_training_table",
     "load_validation_table",
 ]
@@ -228,15 +230,6 @@ def fit_summary(frame: pd.DataFrame) -> dict[str, Any]:
     }
 
 
-def _plain(value: Any) -> Any:
-    """JSON-ready copy: NaN becomes None."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def consolidate(
     store_dir: str | os.PathLike[str],
     design: Design,
@@ -311,32 +304,45 @@ def consolidate(
             **fit_summary(frame),
         },
     }
-    text = json.dumps(_plain(provenance), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(json_ready(provenance), indent=2, allow_nan=False) + "\n"
     atomic_write_bytes(provenance_path(table), text.encode())
     return table
 
 
-def load_table(path: str | os.PathLike[str], *, verify: bool = True) -> pd.DataFrame:
+def load_table(
+    path: str | os.PathLike[str],
+    *,
+    verify: bool = True,
+    columns: Sequence[str] = TABLE_COLUMNS,
+) -> pd.DataFrame:
     """Read a training table (parquet) into pandas; list columns hold 1-D numpy arrays.
+
+    The one reader of the tables: the dataset's loaders below and the surrogate's
+    :func:`ratheal.surrogate.table.load_table` use it.
 
     Parameters
     ----------
     path : path-like
     verify : bool
         If a provenance file sits next to the table, check the table's SHA-256 against it.
+    columns : sequence of str
+        Columns the table must have (default: all of :data:`TABLE_COLUMNS`).
 
     Raises
     ------
     InputError
         If the file is missing.
     RathealError
-        If it fails the hash check or lacks columns.
+        If it cannot be read, fails the hash check or lacks columns.
     """
     import pyarrow.parquet as pq
 
     file = Path(path)
     if not file.is_file():
-        raise InputError(f"no training table at {file}")
+        raise InputError(
+            f"no table at {file}: produce it with `ratheal grid run`, or pass the path of an "
+            "existing table"
+        )
     data = file.read_bytes()
     meta = provenance_path(file)
     if verify and meta.is_file():
@@ -346,15 +352,23 @@ def load_table(path: str | os.PathLike[str], *, verify: bool = True) -> pd.DataF
                 f"{file} does not match the table hash in {meta.name}; rebuild it with "
                 "`ratheal grid run` (done runs are skipped, the table is rewritten)"
             )
-    frame = pq.read_table(io.BytesIO(data)).to_pandas()
-    missing = [c for c in TABLE_COLUMNS if c not in frame.columns]
+    try:
+        frame = pq.read_table(io.BytesIO(data)).to_pandas()
+    except Exception as exc:  # noqa: BLE001 - any reader failure is the file's fault
+        raise RathealError(f"cannot read table {file}: {exc}") from exc
+    missing = [c for c in columns if c not in frame.columns]
     if missing:
         raise RathealError(f"{file} lacks the column(s) {', '.join(missing)}")
     return frame
 
 
+def shipped_table_path(name: str) -> Path:
+    """Where the package ships the table of design ``name`` (it may not exist)."""
+    return table_path(PACKAGE_STORE, name)
+
+
 def _shipped(name: str) -> Path:
-    path = table_path(PACKAGE_STORE, name)
+    path = shipped_table_path(name)
     if not path.is_file():
         raise RathealError(
             f"the shipped {name} table is missing ({path}); produce it with "
