@@ -75,7 +75,7 @@ def test_a_non_loopback_host_warns_that_there_is_no_authentication(fake_uvicorn)
 def test_several_workers_get_the_factory_and_the_settings(fake_uvicorn, monkeypatch):
     from ratheal.cli.serve.app import ENV_MODEL
 
-    monkeypatch.delenv(ENV_MODEL, raising=False)  # restored (removed) after the test
+    monkeypatch.setenv(ENV_MODEL, "")  # so that monkeypatch removes what the command sets
     result = run_serve("--workers", "2", "--model", "shipped")
     assert result.exit_code == 0, result.output
     (app, options), = fake_uvicorn
