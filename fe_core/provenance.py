@@ -52,16 +52,16 @@ def package_versions() -> dict[str, str]:
 
 #: What counts as code for the revision: the four packages and the build file (git pathspecs).
 _CODE_PATHS = ("fe_core", "training_data", "surrogate", "cli", "pyproject.toml")
-#: Data folders inside the code folders: a grid writing run records there does not make the
-#: code "dirty" (git pathspecs).
-_DATA_PATHS = (":(exclude)training_data/runs", ":(exclude)training_data/data",
-               ":(exclude)surrogate/models")
+#: Data folders inside the code folders: the shipped tables and models, which ``ratheal grid
+#: run`` and ``ratheal retrain`` rewrite, do not make the code "dirty" (git pathspecs). The run
+#: records live outside the code folders (``data/runs/``).
+_DATA_PATHS = (":(exclude)training_data/data", ":(exclude)surrogate/models")
 
 
 @functools.cache
 def code_revision() -> str:
     """Git commit of the ratheal source tree ("+dirty" if its code is modified; new or changed
-    run records, tables and shipped models do not count), or $RATHEAL_REVISION, or "unknown"
+    tables and shipped models do not count), or $RATHEAL_REVISION, or "unknown"
     for an installed copy without git metadata."""
     if os.environ.get("RATHEAL_REVISION"):
         return os.environ["RATHEAL_REVISION"]

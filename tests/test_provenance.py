@@ -17,7 +17,7 @@ def _git(root, *args):
 
 
 def test_run_records_do_not_dirty_the_code_but_a_code_change_does(tmp_path):
-    for folder in ("fe_core", "training_data/runs", "training_data/data", "surrogate/models"):
+    for folder in ("fe_core", "data/runs", "training_data/data", "surrogate/models"):
         (tmp_path / folder).mkdir(parents=True)
     (tmp_path / "fe_core" / "loop.py").write_text("x = 1\n")
     (tmp_path / "training_data" / "runner.py").write_text("y = 1\n")
@@ -25,7 +25,7 @@ def test_run_records_do_not_dirty_the_code_but_a_code_change_does(tmp_path):
     _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "add", ".")
     _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "code")
     assert not code_is_modified(tmp_path)
-    (tmp_path / "training_data" / "runs" / "0123.json").write_text("{}\n")  # a grid's record
+    (tmp_path / "data" / "runs" / "0123.json").write_text("{}\n")  # a grid's record
     (tmp_path / "training_data" / "data" / "train.parquet").write_bytes(b"PAR1")
     (tmp_path / "surrogate" / "models" / "surrogate.json").write_text("{}\n")
     assert not code_is_modified(tmp_path)

@@ -6,6 +6,9 @@ Layout under a store folder ``STORE``::
     STORE/runs/.lock              held by the one `grid run` writing to this store
     STORE/runs/.<key>.<pid>.tmp   a record being written (renamed into place when complete)
 
+The package store (``training_data/``, the default of ``ratheal grid run``) is the exception:
+its records are in ``data/runs/`` beside the package, so they are not shipped with it.
+
 A record is written to a temporary file in the same folder, flushed to disk and renamed over
 its final name (:func:`os.replace`, atomic on POSIX), so a reader sees either no record or a
 whole one, and a process killed at any moment leaves at worst a stray ``.tmp`` file, which the
@@ -25,11 +28,18 @@ from typing import Any
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.files import atomic_write_bytes
 
-__all__ = ["RunStore", "StoreBusyError"]
+__all__ = ["PACKAGE_RUNS_DIR", "PACKAGE_STORE", "RunStore", "StoreBusyError"]
 
 
 class StoreBusyError(RathealError):
     """Another process is writing to the same store."""
+
+
+#: The package's own store folder (``training_data/``): its ``data/`` holds the shipped tables.
+PACKAGE_STORE = Path(__file__).resolve().parent
+#: Where the package store keeps its run records: ``data/runs/`` beside the package (the top
+#: level of a checkout), so that the records are neither part of the package nor of its code.
+PACKAGE_RUNS_DIR = PACKAGE_STORE.parent / "data" / "runs"
 
 
 class RunStore:
@@ -38,13 +48,16 @@ class RunStore:
     Parameters
     ----------
     root : path-like
-        The store folder (holds ``runs/`` and ``data/``). Nothing is created until a record is
-        written or the store is locked.
+        The store folder: it holds ``data/`` (the tables) and ``runs/`` (the records), except
+        the package store (:data:`PACKAGE_STORE`), whose records are in
+        :data:`PACKAGE_RUNS_DIR`. Nothing is created until a record is written or the store is
+        locked.
     """
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
-        self.runs_dir = self.root / "runs"
+        package = self.root.resolve() == PACKAGE_STORE
+        self.runs_dir = PACKAGE_RUNS_DIR if package else self.root / "runs"
         self.data_dir = self.root / "data"
 
     def path(self, run_key: str) -> Path:

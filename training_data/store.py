@@ -25,7 +25,7 @@ from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_d
 from ratheal.training_data.designs import Design
 from ratheal.training_data.fitting import DEFAULT_BOUNDS, HEALED_LEVEL_PERCENT, SigmoidFit
 from ratheal.training_data.provenance import code_revision, library_versions
-from ratheal.training_data.runs import RunStore
+from ratheal.training_data.runs import PACKAGE_STORE, RunStore
 from ratheal.training_data.worker import DONE, FAILED
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -56,8 +56,6 @@ __all__ = [
 TABLE_SCHEMA_VERSION = 1
 #: The paper's fit fidelity: maximal error below 5 % of intact [paper].
 FIT_ERROR_LIMIT_PERCENT = 5.0
-#: The store shipped inside the package (``training_data/``): its ``data/`` holds the tables.
-PACKAGE_STORE = Path(__file__).resolve().parent
 #: Environment variable that overrides the default store folder.
 STORE_ENV_VAR = "RATHEAL_GRID_STORE"
 
