@@ -48,8 +48,8 @@ def _table(result) -> str:
     t90 = result.day_of_kc(90.0)
     healed = f"day {t90:.1f}" if t90 is not None else "not within the horizon"
     lines = [
-        f"scenario        BW {s['bodyweight_g']:g} g, Kax {s['kax_n_per_mm']:g} N/mm, "
-        f"gap {s['gap_mm']:g} mm",
+        f"scenario        BW {s.bodyweight_g:g} g, Kax {s.kax_n_per_mm:g} N/mm, "
+        f"gap {s.gap_mm:g} mm",
         f"initial IFM     {result.initial_ifm_mm:.3f} mm (FE, day 0); 6*BW/Kax = "
         f"{p['ifm_beam_estimate_mm']:.3f} mm",
         f"initial IFS     {result.initial_ifs:.3f}",

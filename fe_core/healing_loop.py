@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -180,26 +181,11 @@ def simulate(
     """
     start = time.perf_counter()
     settings = settings or ModelSettings()
-    if not isinstance(scenario, Scenario):
-        raise InputError("scenario must be a ratheal.fe_core.Scenario")
-    days = settings.days
-    if not isinstance(days, int) or days < 1:
-        raise InputError(f"days must be a whole number >= 1, got {days!r}")
+    days = _checked_days(scenario, settings)
     warnings = [f"{p}: extrapolation beyond the paper's validity range"
                 for p in scenario.out_of_range()]
 
-    timings: dict[str, float] = {}
-    mark = time.perf_counter()
-    model = HealingModel(scenario, settings)
-    timings["setup"] = time.perf_counter() - mark
-    mark = time.perf_counter()
-    ei_intact = intact_reference_ei(settings)
-    timings["intact_reference"] = time.perf_counter() - mark
-    mark = time.perf_counter()
-    offset = model.match_fixator()
-    fixator = fixator_block(settings.fixator, offset.offset_mm, model.space, model.attach_x_mm)
-    timings["fixator"] = time.perf_counter() - mark
-
+    model, ei_intact, offset, fixator, timings = _set_up(scenario, settings)
     space = model.space
     rhs = np.column_stack([physiological_load(space, scenario.bodyweight_g, settings.load),
                            bending_loads(space, AXES)])
@@ -226,13 +212,7 @@ def simulate(
         for axis in AXES:
             kc_axes[axis].append(100.0 * ei[axis] / ei_intact[axis])
         ifm.append(float(model.ifm_row @ x[:, 0]))
-        for region, weights in model.region_weights.items():
-            total = weights.sum()
-            bone = float(weights @ c_bone / total)
-            cart = float(weights @ c_cart / total)
-            fractions[region]["bone"].append(bone)
-            fractions[region]["cartilage"].append(cart)
-            fractions[region]["connective"].append(1.0 - bone - cart)
+        _record_fractions(fractions, model.region_weights, c_bone, c_cart)
         u_full = space.expand(x[:, 0])
         strain = model.operator.strains(u_full)
         ev, ed = model.stimuli(strain)
@@ -250,11 +230,10 @@ def simulate(
         exporter.close()
 
     kc_mean = [0.5 * (kx + ky) for kx, ky in zip(kc_axes["x"], kc_axes["y"], strict=True)]
-    stats = daily.stats
     timings.update(solves=t_solve, updates=t_update)
     wall = time.perf_counter() - start
     return HealingResult(
-        scenario=scenario.to_dict(),
+        scenario=scenario,
         days=list(range(days + 1)),
         kc_percent=kc_mean,
         kc_by_axis=kc_axes,
@@ -272,18 +251,67 @@ def simulate(
             "versions": package_versions(),
             "wall_seconds": wall,
             "timings_seconds": timings,
-            "dofs": space.n_reduced,
-            "elements": model.mesh.n_elements,
-            "solver": daily.solver.name,
-            "factorizations": stats.factorizations,
-            "factorization_days": stats.factorization_days,
-            "cg_iterations": stats.iterations,
-            "preconditioner_applications": stats.applications,
-            "pin_offset_mm": offset.offset_mm,
-            "kax_fe_n_per_mm": offset.kax_fe_n_per_mm,
+            **_run_figures(model, daily, offset),
             "ifm_beam_estimate_mm": scenario.axial_load_n / scenario.kax_n_per_mm,
         },
     )
+
+
+def _checked_days(scenario: Scenario, settings: ModelSettings) -> int:
+    """The horizon in days; :class:`InputError` for a non-Scenario or a horizon below 1."""
+    if not isinstance(scenario, Scenario):
+        raise InputError("scenario must be a ratheal.fe_core.Scenario")
+    days = settings.days
+    if not isinstance(days, int) or days < 1:
+        raise InputError(f"days must be a whole number >= 1, got {days!r}")
+    return days
+
+
+def _set_up(scenario: Scenario, settings: ModelSettings
+            ) -> tuple[HealingModel, dict[str, float], Any, Any, dict[str, float]]:
+    """The healing model, the intact bone's rigidity, the fixator match and block, and how
+    long each took (seconds)."""
+    timings: dict[str, float] = {}
+    mark = time.perf_counter()
+    model = HealingModel(scenario, settings)
+    timings["setup"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    ei_intact = intact_reference_ei(settings)
+    timings["intact_reference"] = time.perf_counter() - mark
+    mark = time.perf_counter()
+    offset = model.match_fixator()
+    fixator = fixator_block(settings.fixator, offset.offset_mm, model.space, model.attach_x_mm)
+    timings["fixator"] = time.perf_counter() - mark
+    return model, ei_intact, offset, fixator, timings
+
+
+def _record_fractions(fractions: dict[str, dict[str, list[float]]],
+                      region_weights: dict[str, np.ndarray], c_bone: np.ndarray,
+                      c_cart: np.ndarray) -> None:
+    """Append the day's tissue fractions of each region (volume-weighted means)."""
+    for region, weights in region_weights.items():
+        total = weights.sum()
+        bone = float(weights @ c_bone / total)
+        cart = float(weights @ c_cart / total)
+        fractions[region]["bone"].append(bone)
+        fractions[region]["cartilage"].append(cart)
+        fractions[region]["connective"].append(1.0 - bone - cart)
+
+
+def _run_figures(model: HealingModel, daily: DailySolver, offset: Any) -> dict[str, Any]:
+    """Size, solver statistics and fixator match of a run, for its provenance."""
+    stats = daily.stats
+    return {
+        "dofs": model.space.n_reduced,
+        "elements": model.mesh.n_elements,
+        "solver": daily.solver.name,
+        "factorizations": stats.factorizations,
+        "factorization_days": stats.factorization_days,
+        "cg_iterations": stats.iterations,
+        "preconditioner_applications": stats.applications,
+        "pin_offset_mm": offset.offset_mm,
+        "kax_fe_n_per_mm": offset.kax_fe_n_per_mm,
+    }
 
 
 class _SeriesWriter:

@@ -33,8 +33,8 @@ def plot_healing(result: HealingResult, path: str | os.PathLike) -> Path:
     ax.axhline(90, color="tab:red", lw=0.8, ls="-.", label="90 % (healed)")
     ax.set_xlabel("healing time (days)")
     ax.set_ylabel("callus stiffness Kc (% of intact)")
-    ax.set_title(f"BW {s['bodyweight_g']:g} g, Kax {s['kax_n_per_mm']:g} N/mm, "
-                 f"gap {s['gap_mm']:g} mm", fontsize=9)
+    ax.set_title(f"BW {s.bodyweight_g:g} g, Kax {s.kax_n_per_mm:g} N/mm, "
+                 f"gap {s.gap_mm:g} mm", fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
     colors = {"bone": "tab:orange", "cartilage": "tab:blue", "connective": "tab:gray"}

@@ -8,6 +8,7 @@ from typing import Any
 
 from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing
 from ratheal.fe_core.files import json_ready
+from ratheal.fe_core.scenario import Scenario
 
 __all__ = ["HealingResult", "REGIONS", "TISSUES"]
 
@@ -23,8 +24,10 @@ class HealingResult:
 
     Attributes
     ----------
-    scenario : dict
-        ``bodyweight_g``, ``kax_n_per_mm``, ``gap_mm``.
+    scenario : Scenario
+        The simulated scenario (a dict of ``bodyweight_g``, ``kax_n_per_mm``, ``gap_mm`` is
+        accepted and turned into a :class:`~ratheal.fe_core.scenario.Scenario`; :meth:`to_dict`
+        gives it as that dict).
     days : list of int
         Day of each entry; day 0 is the initial state (all connective tissue).
     kc_percent : list of float
@@ -47,7 +50,7 @@ class HealingResult:
         Versions, code revision, settings hash, wall time, mesh size.
     """
 
-    scenario: dict[str, float]
+    scenario: Scenario
     days: list[int]
     kc_percent: list[float]
     kc_by_axis: dict[str, list[float]]
@@ -59,6 +62,10 @@ class HealingResult:
     warnings: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.scenario, dict):
+            self.scenario = Scenario(**self.scenario)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (numpy scalars turned into Python numbers)."""

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
+
+import numpy as np
 
 from ratheal.fe_core.errors import require_positive
 from ratheal.fe_core.settings import bodyweight_newton
 
-__all__ = ["Scenario", "VALIDITY_RANGE"]
+__all__ = ["Scenario", "VALIDITY_RANGE", "inside_validity_range", "range_problem"]
 
 #: The paper's validity range [paper, Conclusion]: (low, high) per input.
 VALIDITY_RANGE: dict[str, tuple[float, float]] = {
@@ -16,6 +19,32 @@ VALIDITY_RANGE: dict[str, tuple[float, float]] = {
     "kax_n_per_mm": (10.0, 119.0),
     "gap_mm": (0.5, 2.0),
 }
+
+
+def range_problem(name: str, value: float) -> str | None:
+    """``"name=value outside [low, high]"`` if ``value`` of input ``name`` lies outside the
+    paper's validity range (:data:`VALIDITY_RANGE`), else None."""
+    low, high = VALIDITY_RANGE[name]
+    return None if low <= value <= high else f"{name}={value:g} outside [{low:g}, {high:g}]"
+
+
+def inside_validity_range(values: Mapping[str, Any]) -> np.ndarray:
+    """Whether each scenario lies in the paper's validity range (vectorised).
+
+    Parameters
+    ----------
+    values : mapping
+        ``bodyweight_g``, ``kax_n_per_mm``, ``gap_mm``: arrays of one shape (or scalars).
+
+    Returns
+    -------
+    ndarray of bool
+    """
+    inside = np.ones(np.shape(values["bodyweight_g"]), dtype=bool)
+    for name, (low, high) in VALIDITY_RANGE.items():
+        value = np.asarray(values[name], dtype=float)
+        inside &= (value >= low) & (value <= high)
+    return inside
 
 
 @dataclass(frozen=True)
@@ -55,12 +84,8 @@ class Scenario:
 
     def out_of_range(self) -> list[str]:
         """Names and values of inputs outside the paper's validity range (empty if inside)."""
-        problems = []
-        for name, (low, high) in VALIDITY_RANGE.items():
-            value = getattr(self, name)
-            if not low <= value <= high:
-                problems.append(f"{name}={value:g} outside [{low:g}, {high:g}]")
-        return problems
+        found = (range_problem(name, getattr(self, name)) for name in VALIDITY_RANGE)
+        return [problem for problem in found if problem is not None]
 
     @property
     def in_validity_range(self) -> bool:

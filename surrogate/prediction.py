@@ -12,7 +12,7 @@ import numpy as np
 from ratheal.fe_core.errors import InputError, require_positive
 from ratheal.fe_core.files import json_ready
 from ratheal.fe_core.provenance import MODEL_VERSION
-from ratheal.fe_core.scenario import VALIDITY_RANGE
+from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario, inside_validity_range, range_problem
 from ratheal.surrogate.artifact import load_model
 from ratheal.surrogate.model import SurrogateModel
 from ratheal.surrogate.transforms import INPUT_NAMES, ifm_mm
@@ -196,25 +196,86 @@ def _resolve(model: SurrogateModel | str | os.PathLike | None) -> tuple[Surrogat
 
 
 def _range_problems(values: dict[str, np.ndarray]) -> tuple[np.ndarray, list[list[str]] | None]:
-    inside = np.ones(values["bodyweight_g"].shape, dtype=bool)
-    for name, (low, high) in VALIDITY_RANGE.items():
-        inside &= (values[name] >= low) & (values[name] <= high)
+    """Scenario.py's validity check, vectorised: the mask and the first scenarios' problems."""
+    inside = inside_validity_range(values)
     if inside.all():
         return inside, None
     problems = []
     for i in np.flatnonzero(~inside)[:MAX_WARNINGS_LISTED]:
-        problems.append([
-            f"{name}={values[name][i]:g} outside [{low:g}, {high:g}]"
-            for name, (low, high) in VALIDITY_RANGE.items()
-            if not low <= values[name][i] <= high
-        ])
+        found = (range_problem(name, values[name][i]) for name in VALIDITY_RANGE)
+        problems.append([problem for problem in found if problem is not None])
     return inside, problems
+
+
+#: Per-scenario fields of :class:`Prediction` and the model's output each comes from.
+_PER_SCENARIO = {"a": "a", "b": "b", "t0": "t0", "a_sd": "a_sd", "b_sd": "b_sd", "t0_sd": "t0_sd",
+                 "t_heal_days": "t_heal", "t_heal_lower_days": "t_heal_lower",
+                 "t_heal_upper_days": "t_heal_upper"}
+
+
+def _range_warnings(inside: np.ndarray, problems: list[list[str]] | None,
+                    scalar: bool) -> list[str]:
+    """The warning about scenarios outside the validity range (none if all are inside)."""
+    if problems is None:
+        return []
+    if scalar:
+        return ["outside the paper's validity range (" + "; ".join(problems[0])
+                + "): the result is an extrapolation of the surrogate"]
+    n_out = int((~inside).sum())
+    listed = "; ".join(
+        f"#{i}: " + ", ".join(p)
+        for i, p in zip(np.flatnonzero(~inside), problems, strict=False)
+    )
+    more = "" if n_out <= len(problems) else f"; and {n_out - len(problems)} more"
+    return [f"{n_out} of {inside.size} scenarios lie outside the paper's validity "
+            f"range ({listed}{more}): see in_validity_range; those results are "
+            "extrapolations"]
+
+
+def _extrapolation_warnings(surrogate: SurrogateModel, days: np.ndarray, t_heal: np.ndarray,
+                            scalar: bool) -> list[str]:
+    """Warnings about days or t_heal beyond the simulated period and about a stale model."""
+    warnings = []
+    if days.max() > surrogate.horizon_days:
+        warnings.append(f"days after {surrogate.horizon_days:g} lie beyond the simulated period: "
+                        "the curve there is the sigmoid's extrapolation")
+    late = np.isfinite(t_heal) & (t_heal > surrogate.horizon_days)
+    if late.any():
+        which = "" if scalar else f" for {int(late.sum())} of {late.size} scenarios"
+        warnings.append(f"t_heal lies after the simulated {surrogate.horizon_days:g} days{which}: "
+                        "it is an extrapolation of the sigmoid")
+    stale = stale_model_warning(surrogate)
+    if stale is not None:
+        warnings.append(stale)
+    return warnings
+
+
+def _scenario_inputs(first: Any, kax_n_per_mm: Any, gap_mm: Any) -> tuple[Any, Any, Any]:
+    """The three inputs from a Scenario, a sequence of Scenario, or the three values given."""
+    if isinstance(first, Scenario):
+        scenarios: list[Scenario] | None = [first]
+    elif (isinstance(first, (list, tuple)) and first
+          and all(isinstance(s, Scenario) for s in first)):
+        scenarios = list(first)
+    else:
+        scenarios = None
+    if scenarios is None:
+        if kax_n_per_mm is None or gap_mm is None:
+            raise InputError("predict() needs a Scenario, a sequence of Scenario, or "
+                             "bodyweight_g, kax_n_per_mm and gap_mm")
+        return first, kax_n_per_mm, gap_mm
+    if kax_n_per_mm is not None or gap_mm is not None:
+        raise InputError("give predict() either scenarios or the three inputs, not both")
+    if isinstance(first, Scenario):
+        return first.bodyweight_g, first.kax_n_per_mm, first.gap_mm
+    return ([s.bodyweight_g for s in scenarios], [s.kax_n_per_mm for s in scenarios],
+            [s.gap_mm for s in scenarios])
 
 
 def predict(
     bodyweight_g: Any,
-    kax_n_per_mm: Any,
-    gap_mm: Any,
+    kax_n_per_mm: Any = None,
+    gap_mm: Any = None,
     days: Any = None,
     *,
     model: SurrogateModel | str | os.PathLike | None = None,
@@ -225,7 +286,9 @@ def predict(
     ----------
     bodyweight_g, kax_n_per_mm, gap_mm : float or array-like
         Bodyweight (g), fixator axial stiffness (N/mm), fracture gap (mm); arrays are broadcast
-        together and flattened, giving one scenario per element.
+        together and flattened, giving one scenario per element. Or, instead of the three, a
+        :class:`~ratheal.fe_core.scenario.Scenario` (a scalar prediction) or a sequence of
+        them as ``bodyweight_g`` (pass ``days`` by keyword then).
     days : array-like, optional
         Days of the curves (default: the simulated days of the training data, 0..84).
     model : SurrogateModel or path, optional
@@ -249,9 +312,10 @@ def predict(
     Outside the paper's validity range the answer is an extrapolation: it is still given, with
     ``in_validity_range`` False and a warning.
     """
+    inputs3 = _scenario_inputs(bodyweight_g, kax_n_per_mm, gap_mm)
     raw = {}
     scalar = True
-    for name, value in zip(INPUT_NAMES, (bodyweight_g, kax_n_per_mm, gap_mm), strict=True):
+    for name, value in zip(INPUT_NAMES, inputs3, strict=True):
         raw[name], is_scalar = _positive_array(name, value)
         scalar &= is_scalar
     try:
@@ -266,33 +330,8 @@ def predict(
 
     values = {"bodyweight_g": bw, "kax_n_per_mm": kax, "gap_mm": gap}
     inside, problems = _range_problems(values)
-    warnings: list[str] = []
-    if problems is not None:
-        if scalar:
-            warnings.append("outside the paper's validity range (" + "; ".join(problems[0])
-                            + "): the result is an extrapolation of the surrogate")
-        else:
-            n_out = int((~inside).sum())
-            listed = "; ".join(
-                f"#{i}: " + ", ".join(p)
-                for i, p in zip(np.flatnonzero(~inside), problems, strict=False)
-            )
-            more = "" if n_out <= len(problems) else f"; and {n_out - len(problems)} more"
-            warnings.append(f"{n_out} of {inside.size} scenarios lie outside the paper's validity "
-                            f"range ({listed}{more}): see in_validity_range; those results are "
-                            "extrapolations")
-    if days_arr.max() > surrogate.horizon_days:
-        warnings.append(f"days after {surrogate.horizon_days:g} lie beyond the simulated period: "
-                        "the curve there is the sigmoid's extrapolation")
-
-    late = np.isfinite(out["t_heal"]) & (out["t_heal"] > surrogate.horizon_days)
-    if late.any():
-        which = "" if scalar else f" for {int(late.sum())} of {late.size} scenarios"
-        warnings.append(f"t_heal lies after the simulated {surrogate.horizon_days:g} days{which}: "
-                        "it is an extrapolation of the sigmoid")
-    stale = stale_model_warning(surrogate)
-    if stale is not None:
-        warnings.append(stale)
+    warnings = _range_warnings(inside, problems, scalar)
+    warnings += _extrapolation_warnings(surrogate, days_arr, out["t_heal"], scalar)
     ifm = ifm_mm(bw, kax)
 
     def pick(arr: np.ndarray) -> Any:
@@ -306,18 +345,8 @@ def predict(
         kax_n_per_mm=pick(kax),
         gap_mm=pick(gap),
         days=days_arr,
-        kc_mean=pick_curve(out["kc_mean"]),
-        kc_lower=pick_curve(out["kc_lower"]),
-        kc_upper=pick_curve(out["kc_upper"]),
-        a=pick(out["a"]),
-        b=pick(out["b"]),
-        t0=pick(out["t0"]),
-        a_sd=pick(out["a_sd"]),
-        b_sd=pick(out["b_sd"]),
-        t0_sd=pick(out["t0_sd"]),
-        t_heal_days=pick(out["t_heal"]),
-        t_heal_lower_days=pick(out["t_heal_lower"]),
-        t_heal_upper_days=pick(out["t_heal_upper"]),
+        **{name: pick_curve(out[name]) for name in ("kc_mean", "kc_lower", "kc_upper")},
+        **{name: pick(out[key]) for name, key in _PER_SCENARIO.items()},
         simulated_days=surrogate.horizon_days,
         t_heal_search_days=float(out["t_heal_search"]),
         ifm_mm=pick(ifm),

@@ -83,7 +83,7 @@ class SigmoidTestSimulator:
         tissues = {"bone": bone, "cartilage": cart, "connective": 1.0 - bone - cart}
         ifm = scenario.initial_ifm_mm * (1.0 - kc / (a + 10.0))
         return HealingResult(
-            scenario=scenario.to_dict(),
+            scenario=scenario,
             days=[int(d) for d in days],
             kc_percent=kc.tolist(),
             kc_by_axis={"x": (kc * 1.02).tolist(), "y": (kc * 0.98).tolist()},
