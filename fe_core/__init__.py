@@ -6,7 +6,7 @@ by the instant ``ratheal predict``) does not pull in scipy.
 
 from __future__ import annotations
 
-from typing import Any
+from ratheal.fe_core.lazy import lazy_exports
 
 __all__ = ["simulate", "Scenario", "ModelSettings", "HealingResult", "run_bending_test"]
 
@@ -18,10 +18,4 @@ _LAZY = {
     "run_bending_test": "ratheal.fe_core.models",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'ratheal.fe_core' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, __all__)

@@ -292,31 +292,7 @@ def beam_element_stiffness(
         phi_y = 12.0 * E_ * Iz_ / (kappa * G_ * A_ * L**2)  # x'y' plane (v, θz)
         phi_z = 12.0 * E_ * Iy_ / (kappa * G_ * A_ * L**2)  # x'z' plane (w, θy)
 
-    k = np.zeros((m, 12, 12))
-    ea = E_ * A_ / L
-    gj = G_ * J_ / L
-    k[:, 0, 0] = k[:, 6, 6] = ea
-    k[:, 0, 6] = -ea
-    k[:, 3, 3] = k[:, 9, 9] = gj
-    k[:, 3, 9] = -gj
-    # bending in x'y' (v = DOF 1/7, θz = DOF 5/11)
-    a = E_ * Iz_ / ((1.0 + phi_y) * L**3)
-    k[:, 1, 1] = k[:, 7, 7] = 12.0 * a
-    k[:, 1, 7] = -12.0 * a
-    k[:, 1, 5] = k[:, 1, 11] = 6.0 * L * a
-    k[:, 5, 7] = k[:, 7, 11] = -6.0 * L * a
-    k[:, 5, 5] = k[:, 11, 11] = (4.0 + phi_y) * L**2 * a
-    k[:, 5, 11] = (2.0 - phi_y) * L**2 * a
-    # bending in x'z' (w = DOF 2/8, θy = DOF 4/10)
-    b = E_ * Iy_ / ((1.0 + phi_z) * L**3)
-    k[:, 2, 2] = k[:, 8, 8] = 12.0 * b
-    k[:, 2, 8] = -12.0 * b
-    k[:, 2, 4] = k[:, 2, 10] = -6.0 * L * b
-    k[:, 4, 8] = k[:, 8, 10] = 6.0 * L * b
-    k[:, 4, 4] = k[:, 10, 10] = (4.0 + phi_z) * L**2 * b
-    k[:, 4, 10] = (2.0 - phi_z) * L**2 * b
-    upper = np.triu(k, 1)
-    k = k + np.swapaxes(upper, 1, 2) - np.tril(k, -1)
+    k = _local_stiffness(L, E_ * A_ / L, G_ * J_ / L, E_ * Iz_, E_ * Iy_, phi_y, phi_z)
 
     t = np.zeros((m, 12, 12))
     for block in range(4):
@@ -325,6 +301,38 @@ def beam_element_stiffness(
     kg = np.einsum("mji,mjk,mkl->mil", t, k, t)
     kg = 0.5 * (kg + np.swapaxes(kg, 1, 2))
     return kg[0] if single else kg
+
+
+def _local_stiffness(L: NDArray[np.float64], ea: NDArray[np.float64], gj: NDArray[np.float64],
+                     ei_z: NDArray[np.float64], ei_y: NDArray[np.float64],
+                     phi_y: NDArray[np.float64], phi_z: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+    """The 12×12 local stiffness of each element (see :func:`beam_element_stiffness`): axial
+    EA/L, torsion GJ/L and bending with EIz (x'y' plane) and EIy (x'z' plane)."""
+    m = L.shape[0]
+    k = np.zeros((m, 12, 12))
+    k[:, 0, 0] = k[:, 6, 6] = ea
+    k[:, 0, 6] = -ea
+    k[:, 3, 3] = k[:, 9, 9] = gj
+    k[:, 3, 9] = -gj
+    # bending in x'y' (v = DOF 1/7, θz = DOF 5/11)
+    a = ei_z / ((1.0 + phi_y) * L**3)
+    k[:, 1, 1] = k[:, 7, 7] = 12.0 * a
+    k[:, 1, 7] = -12.0 * a
+    k[:, 1, 5] = k[:, 1, 11] = 6.0 * L * a
+    k[:, 5, 7] = k[:, 7, 11] = -6.0 * L * a
+    k[:, 5, 5] = k[:, 11, 11] = (4.0 + phi_y) * L**2 * a
+    k[:, 5, 11] = (2.0 - phi_y) * L**2 * a
+    # bending in x'z' (w = DOF 2/8, θy = DOF 4/10)
+    b = ei_y / ((1.0 + phi_z) * L**3)
+    k[:, 2, 2] = k[:, 8, 8] = 12.0 * b
+    k[:, 2, 8] = -12.0 * b
+    k[:, 2, 4] = k[:, 2, 10] = -6.0 * L * b
+    k[:, 4, 8] = k[:, 8, 10] = 6.0 * L * b
+    k[:, 4, 4] = k[:, 10, 10] = (4.0 + phi_z) * L**2 * b
+    k[:, 4, 10] = (2.0 - phi_z) * L**2 * b
+    upper = np.triu(k, 1)
+    return k + np.swapaxes(upper, 1, 2) - np.tril(k, -1)
 
 
 # --- frame ----------------------------------------------------------------------------------
@@ -426,6 +434,43 @@ def _frame_properties(settings: FixatorSettings) -> dict[str, tuple[float, ...]]
     }
 
 
+def _frame_stiffness(settings: FixatorSettings, xyz: NDArray[np.float64],
+                     pin_elements: NDArray[np.int64], bar_elements: NDArray[np.int64]
+                     ) -> NDArray[np.float64]:
+    """The assembled (dense, symmetric) stiffness of the frame: pin elements, then bar elements;
+    6 DOFs per node in node order."""
+    props = _frame_properties(settings)
+    blocks = []
+    for name, els, up in (
+        ("pin", pin_elements, (0.0, 0.0, 1.0)),
+        ("bar", bar_elements, (1.0, 0.0, 0.0)),
+    ):
+        if len(els) == 0:
+            continue
+        e, g, a, iy, iz, j, kappa = props[name]
+        blocks.append(
+            beam_element_stiffness(
+                xyz[els[:, 0]],
+                xyz[els[:, 1]],
+                e,
+                g,
+                a,
+                iy,
+                iz,
+                j,
+                up,
+                shear_coefficient=None if math.isnan(kappa) else kappa,
+            ).reshape(-1, 12, 12)
+        )
+    ke = np.concatenate(blocks)
+    elements = np.vstack([pin_elements, bar_elements]).astype(np.int64)
+    n_dof = 6 * xyz.shape[0]
+    dofs = (6 * elements[:, :, None] + np.arange(6)).reshape(-1, 12)
+    K = np.zeros((n_dof, n_dof))
+    np.add.at(K, (dofs[:, :, None], dofs[:, None, :]), ke)
+    return 0.5 * (K + K.T)
+
+
 def build_fixator_frame(
     settings: FixatorSettings,
     offset_mm: float,
@@ -486,36 +531,7 @@ def build_fixator_frame(
     elements = np.vstack([pin_elements, bar_elements]).astype(np.int64)
     kind = np.array(["pin"] * len(pin_elements) + ["bar"] * len(bar_elements))
 
-    props = _frame_properties(settings)
-    blocks = []
-    for name, els, up in (
-        ("pin", pin_elements, (0.0, 0.0, 1.0)),
-        ("bar", bar_elements, (1.0, 0.0, 0.0)),
-    ):
-        if len(els) == 0:
-            continue
-        e, g, a, iy, iz, j, kappa = props[name]
-        blocks.append(
-            beam_element_stiffness(
-                xyz[els[:, 0]],
-                xyz[els[:, 1]],
-                e,
-                g,
-                a,
-                iy,
-                iz,
-                j,
-                up,
-                shear_coefficient=None if math.isnan(kappa) else kappa,
-            ).reshape(-1, 12, 12)
-        )
-    ke = np.concatenate(blocks)
-
-    n_dof = 6 * xyz.shape[0]
-    dofs = (6 * elements[:, :, None] + np.arange(6)).reshape(-1, 12)
-    K = np.zeros((n_dof, n_dof))
-    np.add.at(K, (dofs[:, :, None], dofs[:, None, :]), ke)
-    K = 0.5 * (K + K.T)
+    K = _frame_stiffness(settings, xyz, pin_elements, bar_elements)
 
     nm = 6 * n_pins
     k_mm, k_ms, k_ss = K[:nm, :nm], K[:nm, nm:], K[nm:, nm:]

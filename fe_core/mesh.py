@@ -397,6 +397,57 @@ def _split_prisms(bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
 TET_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]])
 
 
+def _canal(geometry: OsteotomyGeometry, layout: MeshLayout, z_nodes: np.ndarray,
+           vertices_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The endosteal canal's tetrahedra: disks stacked along the axis within the endosteal
+    callus, their boundary vertices shared with the cortex's inner surface.
+
+    Returns
+    -------
+    vertices_xyz : ndarray
+        The vertices with the disks' interior vertices appended.
+    canal : ndarray, shape (n, 4)
+        Corner vertices of the canal tetrahedra.
+    mid : ndarray, shape (n, 6, 3)
+        Their mid-edge nodes (on the circle r = r_in where both ends lie on it).
+    """
+    n_theta = layout.n_theta
+    i0, i1 = TET_EDGES[:, 0], TET_EDGES[:, 1]
+    r_in = geometry.cortex_inner_radius_mm
+    disk, dtri, first_boundary = _disk_triangulation(r_in, n_theta, layout.n_ring)
+    z_end = geometry.endosteal_end_z_mm
+    levels = np.nonzero(np.abs(z_nodes) <= z_end + 1e-9 * geometry.length_mm)[0]
+    n_disk_inner = first_boundary
+    n_lev = levels.size
+    # Interior disk vertices get new ids; boundary vertices map onto the cortex (j = 0).
+    base = vertices_xyz.shape[0]
+    disk_ids = np.empty((n_lev, disk.shape[0]), dtype=np.int64)
+    inner_ids = base + np.arange(n_lev * n_disk_inner).reshape(n_lev, n_disk_inner)
+    disk_ids[:, :n_disk_inner] = inner_ids
+    # cortex inner-surface 2D vertex at axial index i is cortex_id(0, i) = i
+    disk_ids[:, n_disk_inner:] = levels[:, None] * n_theta + np.arange(n_theta)[None, :]
+    new_xyz = np.column_stack(
+        [
+            np.tile(disk[:n_disk_inner, 0], n_lev),
+            np.tile(disk[:n_disk_inner, 1], n_lev),
+            np.repeat(z_nodes[levels], n_disk_inner),
+        ]
+    )
+    vertices_xyz = np.vstack([vertices_xyz, new_xyz])
+    lower = disk_ids[:-1][:, dtri].reshape(-1, 3)
+    upper = disk_ids[1:][:, dtri].reshape(-1, 3)
+    canal = _split_prisms(lower, upper)
+    mid = 0.5 * (vertices_xyz[canal[:, i0]] + vertices_xyz[canal[:, i1]])
+    # Edges with both ends on the cortex surface r = r_in: put the mid-node on the circle.
+    rad = np.hypot(vertices_xyz[canal, 0], vertices_xyz[canal, 1])
+    on_circle = (np.abs(rad[:, i0] - r_in) < 1e-9) & (np.abs(rad[:, i1] - r_in) < 1e-9)
+    rmid = np.hypot(mid[..., 0], mid[..., 1])
+    scale = np.where(on_circle, r_in / np.where(rmid > 0, rmid, 1.0), 1.0)
+    mid[..., 0] *= scale
+    mid[..., 1] *= scale
+    return vertices_xyz, canal, mid
+
+
 def build_mesh(geometry: OsteotomyGeometry, layout: MeshLayout) -> TetMesh:
     """Mesh ``geometry`` with quadratic tetrahedra.
 
@@ -451,40 +502,9 @@ def build_mesh(geometry: OsteotomyGeometry, layout: MeshLayout) -> TetMesh:
     mids.append(np.stack([r_mid * np.cos(t_mid), r_mid * np.sin(t_mid), z_mid], axis=-1))
 
     if geometry.has_callus and geometry.endosteal:
-        r_in = geometry.cortex_inner_radius_mm
-        disk, dtri, first_boundary = _disk_triangulation(r_in, n_theta, layout.n_ring)
-        z_end = geometry.endosteal_end_z_mm
-        levels = np.nonzero(np.abs(z_nodes) <= z_end + 1e-9 * geometry.length_mm)[0]
-        n_disk_inner = first_boundary
-        n_lev = levels.size
-        # Interior disk vertices get new ids; boundary vertices map onto the cortex (j = 0).
-        base = vertices_xyz.shape[0]
-        disk_ids = np.empty((n_lev, disk.shape[0]), dtype=np.int64)
-        inner_ids = base + np.arange(n_lev * n_disk_inner).reshape(n_lev, n_disk_inner)
-        disk_ids[:, :n_disk_inner] = inner_ids
-        # cortex inner-surface 2D vertex at axial index i is cortex_id(0, i) = i
-        disk_ids[:, n_disk_inner:] = levels[:, None] * n_theta + np.arange(n_theta)[None, :]
-        new_xyz = np.column_stack(
-            [
-                np.tile(disk[:n_disk_inner, 0], n_lev),
-                np.tile(disk[:n_disk_inner, 1], n_lev),
-                np.repeat(z_nodes[levels], n_disk_inner),
-            ]
-        )
-        vertices_xyz = np.vstack([vertices_xyz, new_xyz])
-        lower = disk_ids[:-1][:, dtri].reshape(-1, 3)
-        upper = disk_ids[1:][:, dtri].reshape(-1, 3)
-        canal = _split_prisms(lower, upper)
+        vertices_xyz, canal, mid = _canal(geometry, layout, z_nodes, vertices_xyz)
         tet_list.append(canal)
         tag_list.append(np.full(canal.shape[0], ENDOSTEAL))
-        mid = 0.5 * (vertices_xyz[canal[:, i0]] + vertices_xyz[canal[:, i1]])
-        # Edges with both ends on the cortex surface r = r_in: put the mid-node on the circle.
-        rad = np.hypot(vertices_xyz[canal, 0], vertices_xyz[canal, 1])
-        on_circle = (np.abs(rad[:, i0] - r_in) < 1e-9) & (np.abs(rad[:, i1] - r_in) < 1e-9)
-        rmid = np.hypot(mid[..., 0], mid[..., 1])
-        scale = np.where(on_circle, r_in / np.where(rmid > 0, rmid, 1.0), 1.0)
-        mid[..., 0] *= scale
-        mid[..., 1] *= scale
         mids.append(mid)
 
     tets = np.vstack(tet_list)

@@ -35,7 +35,7 @@ See :func:`update_concentrations`.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -438,6 +438,27 @@ def update_concentrations(
     differ widely with ``resorption = "outside_all_windows"``.
     """
     rules = RuleSettings() if rules is None else rules
+    cb, cc, ev, ed = _checked_state(c_bone, c_cart, ev, ed, dt_days)
+    cart_forms, bone_forms, rates = _step_rates(ev, ed, rules, rules.rate_per_day * dt_days)
+    if formation_capacity is not None:
+        capacity = np.asarray(formation_capacity, dtype=float)
+        if capacity.shape != cb.shape or not np.all((capacity >= 0) & (capacity <= 1)):
+            raise RathealError("formation_capacity must have the concentrations' shape and "
+                               "values in [0, 1]")
+        rates["cart_form"] = rates["cart_form"] * capacity
+        rates["bone_form"] = rates["bone_form"] * capacity
+    cb, cc = _resorb(cb, cc, ev, ed, rules, bone_forms, cart_forms, rates)
+    cb, cc = _form(cb, cc, rules, bone_forms, cart_forms, rates)
+    # guard the bounds against round-off
+    cb = np.clip(cb, 0.0, 1.0)
+    cc = np.clip(cc, 0.0, 1.0 - cb)
+    return cb, cc
+
+
+def _checked_state(c_bone: ArrayLike, c_cart: ArrayLike, ev: ArrayLike, ed: ArrayLike,
+                   dt_days: float) -> tuple[NDArray[np.float64], ...]:
+    """Concentrations (copies, clipped to their bounds) and stimuli as float arrays, checked
+    for shape, finite stimuli, bounds and a positive step."""
     cb = np.array(c_bone, dtype=float)
     cc = np.array(c_cart, dtype=float)
     ev = np.asarray(ev, dtype=float)
@@ -456,35 +477,45 @@ def update_concentrations(
         raise RathealError(f"dt_days must be finite and > 0, got {dt_days!r}")
     cb = np.clip(cb, 0.0, 1.0)
     cc = np.clip(cc, 0.0, 1.0 - cb)
-    rate = rules.rate_per_day * dt_days
+    return cb, cc, ev, ed
+
+
+def _step_rates(ev: NDArray[np.float64], ed: NDArray[np.float64], rules: RuleSettings,
+                rate: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    """Where cartilage and bone form, and the step's formation and resorption rates
+    (``cart_form``, ``bone_form``, ``cart_resorb``, ``bone_resorb``; scalars or per element)."""
     f = rules.rate_ramp_fraction
     if not (np.isfinite(f) and f >= 0):
         raise RathealError(f"rate_ramp_fraction must be finite and >= 0, got {f!r}")
-
     if f == 0:
         cart_forms, bone_forms = formation_masks(ev, ed, rules)
-        cart_form_rate = cart_resorb_rate = bone_form_rate = bone_resorb_rate = rate
-    else:
-        cart_depth, bone_depth = graded_window_depth(ev, ed, rules)
-        cart_forms, bone_forms = cart_depth >= 0, bone_depth >= 0
-        cart_form_rate = rate * np.clip(cart_depth, 0.0, 1.0)
-        bone_form_rate = rate * np.clip(bone_depth, 0.0, 1.0)
-        cart_resorb_rate = rate * np.clip(-cart_depth, 0.0, 1.0)
-        bone_resorb_rate = rate * np.clip(-bone_depth, 0.0, 1.0)
-        if rules.resorption == "outside_all_windows":
-            # resorbed only where neither window holds: the shallower of the two depths
-            both = rate * np.clip(-np.maximum(cart_depth, bone_depth), 0.0, 1.0)
-            cart_resorb_rate = bone_resorb_rate = both
+        return cart_forms, bone_forms, dict.fromkeys(
+            ("cart_form", "bone_form", "cart_resorb", "bone_resorb"), rate)
+    cart_depth, bone_depth = graded_window_depth(ev, ed, rules)
+    rates = {
+        "cart_form": rate * np.clip(cart_depth, 0.0, 1.0),
+        "bone_form": rate * np.clip(bone_depth, 0.0, 1.0),
+        "cart_resorb": rate * np.clip(-cart_depth, 0.0, 1.0),
+        "bone_resorb": rate * np.clip(-bone_depth, 0.0, 1.0),
+    }
+    if rules.resorption == "outside_all_windows":
+        # resorbed only where neither window holds: the shallower of the two depths
+        both = rate * np.clip(-np.maximum(cart_depth, bone_depth), 0.0, 1.0)
+        rates["cart_resorb"] = rates["bone_resorb"] = both
+    return cart_depth >= 0, bone_depth >= 0, rates
 
-    if formation_capacity is not None:
-        capacity = np.asarray(formation_capacity, dtype=float)
-        if capacity.shape != cb.shape or not np.all((capacity >= 0) & (capacity <= 1)):
-            raise RathealError("formation_capacity must have the concentrations' shape and "
-                               "values in [0, 1]")
-        cart_form_rate = cart_form_rate * capacity
-        bone_form_rate = bone_form_rate * capacity
 
-    # 1. resorption
+def _proportional(rules: RuleSettings) -> bool:
+    if rules.rate_scaling not in ("absolute", "proportional"):
+        raise RathealError(f"unknown rate_scaling {rules.rate_scaling!r}")
+    return rules.rate_scaling == "proportional"
+
+
+def _resorb(cb: NDArray[np.float64], cc: NDArray[np.float64], ev: NDArray[np.float64],
+            ed: NDArray[np.float64], rules: RuleSettings, bone_forms: NDArray[np.bool_],
+            cart_forms: NDArray[np.bool_], rates: dict[str, Any]
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Step 1 of :func:`update_concentrations`: resorption."""
     if rules.resorption == "outside_own_window":
         bone_resorbed, cart_resorbed = ~bone_forms, ~cart_forms
     elif rules.resorption == "outside_all_windows":
@@ -495,19 +526,21 @@ def update_concentrations(
         bone_resorbed = bone_resorbed & ~understimulated_mask(ev, ed, rules)
     elif rules.understimulated_bone != "resorbed":
         raise RathealError(f"unknown understimulated_bone mode {rules.understimulated_bone!r}")
-    proportional = rules.rate_scaling == "proportional"
-    if not proportional and rules.rate_scaling != "absolute":
-        raise RathealError(f"unknown rate_scaling {rules.rate_scaling!r}")
-    if proportional:  # a fraction of what is there (resorption) or of the room (formation)
-        bone_resorb_rate = bone_resorb_rate * cb
-        cart_resorb_rate = cart_resorb_rate * cc
-    cb = np.where(bone_resorbed, np.maximum(cb - bone_resorb_rate, 0.0), cb)
-    cc = np.where(cart_resorbed, np.maximum(cc - cart_resorb_rate, 0.0), cc)
-    if proportional:
-        bone_form_rate = bone_form_rate * (1.0 - cb)
+    bone_rate, cart_rate = rates["bone_resorb"], rates["cart_resorb"]
+    if _proportional(rules):  # a fraction of what is there (resorption) or of the room
+        bone_rate, cart_rate = bone_rate * cb, cart_rate * cc
+    cb = np.where(bone_resorbed, np.maximum(cb - bone_rate, 0.0), cb)
+    cc = np.where(cart_resorbed, np.maximum(cc - cart_rate, 0.0), cc)
+    return cb, cc
 
-    # 2. bone formation
-    gain = np.where(bone_forms, np.minimum(bone_form_rate, 1.0 - cb), 0.0)
+
+def _form(cb: NDArray[np.float64], cc: NDArray[np.float64], rules: RuleSettings,
+          bone_forms: NDArray[np.bool_], cart_forms: NDArray[np.bool_], rates: dict[str, Any]
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Steps 2 and 3 of :func:`update_concentrations`: bone, then cartilage formation."""
+    proportional = _proportional(rules)
+    bone_rate = rates["bone_form"] * (1.0 - cb) if proportional else rates["bone_form"]
+    gain = np.where(bone_forms, np.minimum(bone_rate, 1.0 - cb), 0.0)
     free = np.maximum(1.0 - cb - cc, 0.0)
     if rules.competition == "bone_replaces_cartilage":
         cc = cc - np.minimum(np.maximum(gain - free, 0.0), cc)
@@ -516,14 +549,8 @@ def update_concentrations(
     else:
         raise RathealError(f"unknown competition mode {rules.competition!r}")
     cb = np.minimum(cb + gain, 1.0)
-
-    # 3. cartilage formation (connective tissue only)
+    # cartilage formation (connective tissue only)
     free = np.maximum(1.0 - cb - cc, 0.0)
-    if proportional:
-        cart_form_rate = cart_form_rate * free
-    cc = cc + np.where(cart_forms, np.minimum(cart_form_rate, free), 0.0)
-
-    # guard the bounds against round-off
-    cb = np.clip(cb, 0.0, 1.0)
-    cc = np.clip(cc, 0.0, 1.0 - cb)
+    cart_rate = rates["cart_form"] * free if proportional else rates["cart_form"]
+    cc = cc + np.where(cart_forms, np.minimum(cart_rate, free), 0.0)
     return cb, cc

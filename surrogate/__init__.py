@@ -7,7 +7,8 @@ Training side (imported on first use, since it pulls in scikit-learn, SciPy and 
 :class:`GPSurrogate`, :func:`train`, :func:`train_surrogate`, :func:`validate`,
 :func:`load_table`, :func:`curve_table`.
 
-Modules: ``transforms`` (input features, output transforms), ``sigmoid``, ``gp_numpy`` (exported
+Modules: ``transforms`` (input features, output transforms), ``sigmoid_batch`` (the curves'
+sigmoid fits; the sigmoid itself is ``ratheal.fe_core.curves``), ``gp_numpy`` (exported
 GP + numpy predictor), ``band`` (band, calibration, t_heal interval), ``model``
 (:class:`SurrogateModel`), ``artifact`` (files), ``prediction``, ``fidelity`` (validation
 metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training``,
@@ -19,9 +20,7 @@ See ``docs/SURROGATE.md`` and ``docs/CLI.md`` (retraining and the model store).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from ratheal.fe_core.lazy import lazy_exports
 from ratheal.surrogate.artifact import FORMAT_VERSION, load_model, save_model
 from ratheal.surrogate.model import SurrogateModel
 from ratheal.surrogate.prediction import Prediction, predict
@@ -52,13 +51,4 @@ _LAZY = {
     "ModelStore": "ratheal.surrogate.model_store",
 }
 
-
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, __all__)

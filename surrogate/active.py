@@ -200,6 +200,32 @@ def _unknown_to(model: SurrogateModel, x: np.ndarray) -> np.ndarray:
     return x[d2.min(axis=1) > 1e-18]
 
 
+def _posterior(gps: list[Any], x: np.ndarray, n: int
+               ) -> tuple[np.ndarray, list[np.ndarray], list[float]]:
+    """Each GP's posterior mean at the first ``n`` rows of ``x``, its latent posterior
+    covariance over all rows (normalised units) and its output scale."""
+    z_mean = np.empty((n, len(gps)))
+    covs, scales = [], []
+    for j, gp in enumerate(gps):
+        z_mean[:, j] = gp.predict(x[:n])
+        v = gp.kernel(x) @ gp.l_inv.T
+        covs.append(gp.cross_kernel(x, x) - v @ v.T)
+        scales.append(gp.y_std)
+    return z_mean, covs, scales
+
+
+def _notes(n_unknown: int, n_chosen: int, count: int, min_distance: float) -> list[str]:
+    """What the selection says about itself (runs counted as observed, a short pick)."""
+    notes = []
+    if n_unknown:
+        notes.append(f"{n_unknown} finished run(s) the model was not trained on counted "
+                     "as observed")
+    if n_chosen < count:
+        notes.append(f"only {n_chosen} of {count} candidates keep the minimum distance "
+                     f"{min_distance:g} to the other runs")
+    return notes
+
+
 def select_runs(
     model: SurrogateModel | None,
     count: int,
@@ -255,13 +281,7 @@ def select_runs(
     x = np.vstack([features(pool), extra])  # candidates, then observed runs (never picked)
     days = _days(model)
     gps = _answering_gps(model)
-    z_mean = np.empty((n, len(gps)))
-    covs, scales = [], []
-    for j, gp in enumerate(gps):
-        z_mean[:, j] = gp.predict(x[:n])
-        v = gp.kernel(x) @ gp.l_inv.T
-        covs.append(gp.cross_kernel(x, x) - v @ v.T)  # latent posterior covariance (normalised)
-        scales.append(gp.y_std)
+    z_mean, covs, scales = _posterior(gps, x, n)
 
     def observe(i: int) -> None:
         for c, gp in zip(covs, gps, strict=True):
@@ -289,13 +309,7 @@ def select_runs(
         observe(i)
         allowed &= _min_distance(u, u[i : i + 1]) >= min_distance
         scores = current_scores()
-    notes = []
-    if extra.shape[0]:
-        notes.append(f"{extra.shape[0]} finished run(s) the model was not trained on counted "
-                     "as observed")
-    if len(chosen) < count:
-        notes.append(f"only {len(chosen)} of {count} candidates keep the minimum distance "
-                     f"{min_distance:g} to the other runs")
+    notes = _notes(extra.shape[0], len(chosen), count, min_distance)
     return Selection(
         scenarios=[Scenario(*map(float, pool[i])) for i in chosen],
         scores=picked,

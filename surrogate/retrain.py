@@ -427,33 +427,9 @@ def retrain(
         return _retrain_locked(options, store, progress)
 
 
-def _retrain_locked(options: RetrainOptions, store: ModelStore,
-                    progress: Callable[[str], None] | None) -> RetrainReport:
-    from ratheal.surrogate.artifact import load_model
-    from ratheal.surrogate.table import (
-        DEFAULT_TRAINING_TABLE,
-        DEFAULT_VALIDATION_TABLE,
-        curve_table,
-        default_training_tables,
-        load_table,
-        source_name,
-    )
-    from ratheal.training_data.simulators import DEFAULT_SIMULATOR, simulator_name
-
-    t_start = time.perf_counter()
-    seconds: dict[str, float] = {}
-    warnings: list[str] = []
-
-    def warn(message: str) -> None:
-        warnings.append(message)
-        if progress is not None:
-            progress(f"warning: {message}")
-
-    store.remove_incoming()
-    date = utc_now()
-    settings = options.settings
-    sim = simulator_name(options.simulator or DEFAULT_SIMULATOR)
-    s_hash = settings_hash(settings)
+def _validation_table(options: RetrainOptions) -> tuple[Path, Any]:
+    """The held-out validation table's path and its usable runs (a CurveTable)."""
+    from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE, curve_table, load_table
 
     validation_path = Path(options.validation) if options.validation is not None \
         else DEFAULT_VALIDATION_TABLE
@@ -462,10 +438,16 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
             f"no held-out validation table at {validation_path}: pass --validation TABLE, or "
             "produce the shipped one with `ratheal grid run --design validation`; nothing was run"
         )
-    validation_frame = load_table(validation_path)
-    validation = curve_table(validation_frame, require_fit=False)
+    validation = curve_table(load_table(validation_path), require_fit=False)
     if len(validation) == 0:
         raise RathealError(f"validation table {validation_path} has no usable FE runs")
+    return validation_path, validation
+
+
+def _base_table(options: RetrainOptions, s_hash: str,
+                warn: Callable[[str], None]) -> tuple[list[Path] | None, Any]:
+    """The base training tables (paths, or None for none) and their rows (a DataFrame)."""
+    from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE, default_training_tables, load_table
 
     if options.data is not None:
         base_path: list[Path] | None = ([Path(options.data)]
@@ -486,6 +468,49 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         if hashes and s_hash not in hashes:
             warn(f"the new runs use FE settings {s_hash}, the base training table "
                  f"{', '.join(hashes)}: check --resolution and --days")
+    return base_path, base_frame
+
+
+def _training_summary(data: Any, records: dict[str, dict[str, Any]],
+                      base_path: list[Path] | None, validation_path: Path) -> dict[str, Any]:
+    """What the retrain trained on, for the report."""
+    from ratheal.surrogate.table import source_name
+
+    training = {k: v for k, v in data.summary().items() if k != "provenance"}
+    training["store_runs"] = sum(1 for r in records.values() if r["status"] == "done")
+    training["base_table"] = None if base_path is None else source_name(base_path)
+    training["validation_table"] = str(validation_path)
+    return training
+
+
+def _plan_counts(store: ModelStore, plan: dict[str, Any]) -> tuple[int, int, int]:
+    """Runs of ``plan`` stored as done, stored as failed, and not stored yet."""
+    records = _plan_records(store, [plan])
+    status = [records[k]["status"] if k in records else "pending" for k in plan["run_keys"]]
+    return status.count("done"), status.count("failed"), status.count("pending")
+
+
+def _retrain_locked(options: RetrainOptions, store: ModelStore,
+                    progress: Callable[[str], None] | None) -> RetrainReport:
+    from ratheal.surrogate.artifact import load_model
+    from ratheal.training_data.simulators import DEFAULT_SIMULATOR, simulator_name
+
+    t_start = time.perf_counter()
+    seconds: dict[str, float] = {}
+    warnings: list[str] = []
+
+    def warn(message: str) -> None:
+        warnings.append(message)
+        if progress is not None:
+            progress(f"warning: {message}")
+
+    store.remove_incoming()
+    date = utc_now()
+    sim = simulator_name(options.simulator or DEFAULT_SIMULATOR)
+    s_hash = settings_hash(options.settings)
+
+    validation_path, validation = _validation_table(options)
+    base_path, base_frame = _base_table(options, s_hash, warn)
 
     current_ref = store.current_or_none()
     current = load_model(current_ref.stem) if current_ref is not None else None
@@ -498,11 +523,7 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
     t0 = time.perf_counter()
     _run_plan(store, options, plan, progress)
     seconds["runs"] = time.perf_counter() - t0
-    records = _plan_records(store, [plan])
-    status = {k: records[k]["status"] if k in records else "pending" for k in plan["run_keys"]}
-    runs_added = sum(1 for s in status.values() if s == "done")
-    runs_failed = sum(1 for s in status.values() if s == "failed")
-    runs_pending = sum(1 for s in status.values() if s == "pending")
+    runs_added, runs_failed, runs_pending = _plan_counts(store, plan)
     plan["status"] = "done" if runs_pending == 0 else "pending"
     _write_plan(store, plan)
     _stage("ran", progress, f"FE runs of plan {plan['id']}: {runs_added} done, {runs_failed} "
@@ -511,10 +532,7 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
     t0 = time.perf_counter()
     all_records = _plan_records(store, _plans(store, s_hash, sim))
     data = _training_table(base_frame, all_records, validation, base_path)
-    training = {k: v for k, v in data.summary().items() if k != "provenance"}
-    training["store_runs"] = sum(1 for r in all_records.values() if r["status"] == "done")
-    training["base_table"] = None if base_path is None else source_name(base_path)
-    training["validation_table"] = str(validation_path)
+    training = _training_summary(data, all_records, base_path, validation_path)
 
     current_info = None
     if current is not None:
@@ -569,16 +587,25 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         "fe_settings_hash": s_hash, "simulator": sim,
         "promoted": promoted, "reason": reason, "gates": [g.to_dict() for g in gate_results],
     })
+    candidate_info, model_id = _publish(store, candidate, cand_val, promoted, current_id,
+                                        progress)
+    return finish(candidate_info, gate_results, promoted, reason, model_id)
+
+
+def _publish(store: ModelStore, candidate: Any, validation: dict[str, Any], promoted: bool,
+             current_id: str | None, progress: Callable[[str], None] | None
+             ) -> tuple[dict[str, Any], str | None]:
+    """Publish the candidate into the store and, if promoted, make it current; return its
+    report entry and the id of the current model afterwards."""
     ref = store.publish(candidate)
     _stage("published", progress, f"wrote model {ref.id} into {store.models_dir}")
-    candidate_info = {**ref.to_dict(), "validation": _summary(cand_val)}
-    model_id = current_id
-    if promoted:
-        _stage("swapping", progress)
-        store.switch(ref.id)
-        model_id = ref.id
-        _stage("promoted", progress, f"promoted {ref.id} (was {current_id or 'none'})")
-    return finish(candidate_info, gate_results, promoted, reason, model_id)
+    candidate_info = {**ref.to_dict(), "validation": _summary(validation)}
+    if not promoted:
+        return candidate_info, current_id
+    _stage("swapping", progress)
+    store.switch(ref.id)
+    _stage("promoted", progress, f"promoted {ref.id} (was {current_id or 'none'})")
+    return candidate_info, ref.id
 
 
 def _validate(model: Any, validation: Any) -> dict[str, Any]:

@@ -233,6 +233,50 @@ def _sds(sd_bodyweight_g: float, sd_gap_mm: float, sd_offset_mm: float) -> dict[
     return values
 
 
+def _check_options(samples: Any, motion: str) -> None:
+    """Raise :class:`InputError` for a sample count below 2 or an unknown ``motion``."""
+    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 2:
+        raise InputError(f"samples must be an integer >= 2, got {samples!r}")
+    if motion not in ("free", "guided"):
+        raise InputError(f"motion must be 'free' or 'guided', got {motion!r}")
+
+
+def _sample_stats(kc: np.ndarray, kax_draws: np.ndarray, days: np.ndarray) -> dict[str, Any]:
+    """Statistics of the sampled curves ``kc`` (samples × days) and sampled Kax values."""
+    kc_sd = kc.std(axis=0, ddof=1)
+    kc_min, kc_max = kc.min(axis=0), kc.max(axis=0)
+    i_max = int(np.argmax(kc_sd))
+    return {
+        "kax_samples_sd": float(kax_draws.std(ddof=1)),
+        "kax_samples_p2_5": float(np.percentile(kax_draws, 2.5)),
+        "kax_samples_p97_5": float(np.percentile(kax_draws, 97.5)),
+        "kc_mean": kc.mean(axis=0), "kc_sd": kc_sd, "kc_min": kc_min, "kc_max": kc_max,
+        "kc_p2_5": np.percentile(kc, 2.5, axis=0), "kc_p97_5": np.percentile(kc, 97.5, axis=0),
+        "kc_range": kc_max - kc_min, "max_kc_sd": float(kc_sd[i_max]),
+        "max_kc_sd_day": float(days[i_max]), "max_kc_range": float((kc_max - kc_min).max()),
+    }
+
+
+def _sample_warnings(pred: Any, draws: dict[str, np.ndarray], clipped: dict[str, int],
+                     samples: int) -> list[str]:
+    """Warnings about samples outside the validity range and samples clipped at a floor."""
+    warnings = []
+    outside = ~np.asarray(pred.in_validity_range, dtype=bool)
+    if outside.any():
+        warnings.append(f"{int(outside.sum())} of {samples} samples lie outside the paper's "
+                        "validity range (sampled Kax "
+                        f"{draws['kax_n_per_mm'].min():.3g}–{draws['kax_n_per_mm'].max():.3g} "
+                        "N/mm, BW "
+                        f"{draws['bodyweight_g'].min():.0f}–{draws['bodyweight_g'].max():.0f} g, "
+                        f"gap {draws['gap_mm'].min():.2f}–{draws['gap_mm'].max():.2f} mm): "
+                        "those are extrapolations of the surrogate")
+    for name, count in clipped.items():
+        if count:
+            warnings.append(f"{count} of {samples} {name} samples fell below {_FLOOR[name]:g} "
+                            "and were clipped there")
+    return warnings
+
+
 def sensitivity(
     bodyweight_g: float,
     kax_n_per_mm: float,
@@ -284,14 +328,10 @@ def sensitivity(
     """
     from ratheal.surrogate.prediction import check_days, predict, resolve_model
 
-    bw = require_positive("bodyweight", bodyweight_g)
-    kax = require_positive("kax", kax_n_per_mm)
-    gap = require_positive("gap", gap_mm)
+    bw, kax, gap = (require_positive(name, value) for name, value in
+                    (("bodyweight", bodyweight_g), ("kax", kax_n_per_mm), ("gap", gap_mm)))
     sds = _sds(sd_bodyweight_g, sd_gap_mm, sd_offset_mm)
-    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 2:
-        raise InputError(f"samples must be an integer >= 2, got {samples!r}")
-    if motion not in ("free", "guided"):
-        raise InputError(f"motion must be 'free' or 'guided', got {motion!r}")
+    _check_options(samples, motion)
     surrogate = resolve_model(model)
     day_arr = surrogate.days.copy() if days is None else check_days(days)
     mapping = OffsetKaxMap.build(kax, sds["offset_mm"], fixator, motion=motion)
@@ -313,51 +353,25 @@ def sensitivity(
         return draws, pred, clipped
 
     draws, pred, clipped = run(INPUTS)
-    kc = np.asarray(pred.kc_mean, dtype=float)
-    kc_sd = kc.std(axis=0, ddof=1)
-    kc_min, kc_max = kc.min(axis=0), kc.max(axis=0)
     t_stats = _t_heal_stats(np.asarray(pred.t_heal_days, dtype=float))
     by_input: dict[str, dict[str, float]] = {}
-    if per_input:
-        for name in INPUTS:
-            if sds[name] == 0:
-                by_input[name] = {"max_kc_sd": 0.0, "t_heal_sd": 0.0}
-                continue
-            _, one, _ = run((name,))
-            one_kc = np.asarray(one.kc_mean, dtype=float)
-            by_input[name] = {"max_kc_sd": float(one_kc.std(axis=0, ddof=1).max()),
-                              "t_heal_sd": _t_heal_stats(np.asarray(one.t_heal_days))[1]}
-    warnings = list(nominal.warnings)
-    outside = ~np.asarray(pred.in_validity_range, dtype=bool)
-    if outside.any():
-        warnings.append(f"{int(outside.sum())} of {samples} samples lie outside the paper's "
-                        "validity range (sampled Kax "
-                        f"{draws['kax_n_per_mm'].min():.3g}–{draws['kax_n_per_mm'].max():.3g} "
-                        "N/mm, BW "
-                        f"{draws['bodyweight_g'].min():.0f}–{draws['bodyweight_g'].max():.0f} g, "
-                        f"gap {draws['gap_mm'].min():.2f}–{draws['gap_mm'].max():.2f} mm): "
-                        "those are extrapolations of the surrogate")
-    for name, count in clipped.items():
-        if count:
-            warnings.append(f"{count} of {samples} {name} samples fell below {_FLOOR[name]:g} "
-                            "and were clipped there")
-    i_max = int(np.argmax(kc_sd))
-    kax_draws = draws["kax_n_per_mm"]
+    for name in INPUTS if per_input else ():
+        if sds[name] == 0:
+            by_input[name] = {"max_kc_sd": 0.0, "t_heal_sd": 0.0}
+            continue
+        one = run((name,))[1]
+        by_input[name] = {"max_kc_sd": float(np.asarray(one.kc_mean).std(axis=0, ddof=1).max()),
+                          "t_heal_sd": _t_heal_stats(np.asarray(one.t_heal_days))[1]}
+    warnings = list(nominal.warnings) + _sample_warnings(pred, draws, clipped, samples)
     return SensitivityResult(
         bodyweight_g=bw, kax_n_per_mm=kax, gap_mm=gap,
         sd_bodyweight_g=sds["bodyweight_g"], sd_gap_mm=sds["gap_mm"],
         sd_offset_mm=sds["offset_mm"], samples=samples, seed=seed,
         offset_mm=mapping.offset_mm, kax_log_slope=mapping.log_slope(),
-        kax_samples_sd=float(kax_draws.std(ddof=1)),
-        kax_samples_p2_5=float(np.percentile(kax_draws, 2.5)),
-        kax_samples_p97_5=float(np.percentile(kax_draws, 97.5)),
+        **_sample_stats(np.asarray(pred.kc_mean, dtype=float), draws["kax_n_per_mm"], day_arr),
         days=day_arr, kc_nominal=np.asarray(nominal.kc_mean),
         kc_nominal_lower=np.asarray(nominal.kc_lower),
         kc_nominal_upper=np.asarray(nominal.kc_upper),
-        kc_mean=kc.mean(axis=0), kc_sd=kc_sd, kc_min=kc_min, kc_max=kc_max,
-        kc_p2_5=np.percentile(kc, 2.5, axis=0), kc_p97_5=np.percentile(kc, 97.5, axis=0),
-        kc_range=kc_max - kc_min, max_kc_sd=float(kc_sd[i_max]),
-        max_kc_sd_day=float(day_arr[i_max]), max_kc_range=float((kc_max - kc_min).max()),
         t_heal_nominal=float(nominal.t_heal_days), t_heal_mean=t_stats[0],
         t_heal_sd=t_stats[1], t_heal_min=t_stats[2], t_heal_max=t_stats[3],
         t_heal_never_fraction=t_stats[4], by_input=by_input, clipped=clipped,

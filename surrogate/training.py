@@ -250,6 +250,18 @@ def _select_kernel(
     return model, fitted_est
 
 
+def _model_settings(est: Any, target_coverage: float, curve_components: int,
+                    curve_selection: str, kernel_candidates: list[str] | None) -> dict[str, Any]:
+    """The settings a model records (and hashes): the estimator's and the training's."""
+    settings = {k: list(v) if isinstance(v, tuple) else v for k, v in est.get_params().items()}
+    settings["target_coverage"] = target_coverage
+    settings["curve_components"] = curve_components
+    settings["curve_selection"] = curve_selection
+    if kernel_candidates:
+        settings["kernel_candidates"] = list(kernel_candidates)
+    return settings
+
+
 def _train_one(
     data: CurveTable, est: Any, *, target_coverage: float, curve_components: int,
     curve_selection: str, kernel_candidates: list[str] | None = None,
@@ -299,18 +311,13 @@ def _train_one(
         curve_meta = {"skipped": "the training curves do not all have the same days; the "
                                  "curve and band come from the sigmoid of (a, b, t0)"}
 
-    settings = {k: list(v) if isinstance(v, tuple) else v for k, v in est.get_params().items()}
-    settings["target_coverage"] = target_coverage
-    settings["curve_components"] = curve_components
-    settings["curve_selection"] = curve_selection
-    if kernel_candidates:
-        settings["kernel_candidates"] = list(kernel_candidates)
+    settings = _model_settings(est, target_coverage, curve_components, curve_selection,
+                               kernel_candidates)
     settings_text = json.dumps(settings, sort_keys=True, separators=(",", ":"))
     gps = est.to_numpy()
-    prov = provenance()
     metadata: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
-        **prov,
+        **provenance(),
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "training_data": data.summary(),
         "settings": settings,

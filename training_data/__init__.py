@@ -9,7 +9,8 @@ Public API (imported on first use, so ``import ratheal.training_data`` stays che
 - store: :func:`load_training_table`, :func:`load_validation_table`, :func:`load_table`,
   :data:`TABLE_COLUMNS`.
 
-Modules: ``designs``, ``fitting``, ``runner`` (orchestration), ``worker`` (one run in a worker),
+Modules: ``designs``, ``fitting``, ``runner`` (a design into the store), ``batch`` (the one
+resumable run-into-store loop), ``worker`` (one run in a worker),
 ``loky_backend``, ``dask_backend``, ``runs`` (per-run records), ``store`` (the table),
 ``provenance`` (run keys, versions), ``simulators``, ``progress``, ``report``, and ``testing``
 (a TEST DOUBLE simulator for the machinery's tests; never used for shipped data).
@@ -18,8 +19,7 @@ See ``docs/DATA.md``.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from ratheal.fe_core.lazy import lazy_exports
 
 __all__ = [
     "Design",
@@ -59,13 +59,6 @@ _LAZY = {
     "TABLE_COLUMNS": "store",
 }
 
-
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(
+    __name__, {name: f"{__name__}.{module}" for name, module in _LAZY.items()}, __all__
+)
