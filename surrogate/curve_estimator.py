@@ -7,6 +7,7 @@ module for the model and why it exists beside the GPs of (a, b, t0).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,6 @@ from ratheal.surrogate.estimator import (
     loo_gp,
 )
 from ratheal.surrogate.transforms import (
-    DEFAULT_FEATURES,
     check_features,
     feature_bounds,
 )
@@ -30,6 +30,7 @@ from ratheal.surrogate.transforms import (
 __all__ = ["CurveGP", "DEFAULT_CURVE_COMPONENTS"]
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     """GP regression of whole Kc(t) curves through their leading principal components.
 
@@ -58,28 +59,7 @@ class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     fit_warnings_ : list of str
     """
 
-    def __init__(
-        self,
-        *,
-        n_components: int = DEFAULT_CURVE_COMPONENTS,
-        kernel: str = "matern52",
-        n_restarts_optimizer: int = 5,
-        random_state: int = 0,
-        input_features: tuple[str, ...] = DEFAULT_FEATURES,
-        length_scale_bounds: tuple[float, float] = (1e-2, 1e2),
-        constant_value_bounds: tuple[float, float] = (1e-3, 1e5),
-        noise_level_bounds: tuple[float, float] = (1e-6, 1e-1),
-        normalize_y: bool = True,
-    ) -> None:
-        self.n_components = n_components
-        self.kernel = kernel
-        self.n_restarts_optimizer = n_restarts_optimizer
-        self.random_state = random_state
-        self.input_features = input_features
-        self.length_scale_bounds = length_scale_bounds
-        self.constant_value_bounds = constant_value_bounds
-        self.noise_level_bounds = noise_level_bounds
-        self.normalize_y = normalize_y
+    n_components: int = DEFAULT_CURVE_COMPONENTS
 
     def fit(self, X: Any, Y: Any) -> CurveGP:
         """Fit the principal components and one GP per score.

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,9 +44,25 @@ __all__ = ["GPSurrogate", "KERNELS", "export_gpr", "make_kernel", "fit_gp_column
 KERNELS = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5, "rbf": math.inf}
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class _GPSettingsMixin:
-    """Kernel and feature scaling from the GP settings that :class:`GPSurrogate` and
-    :class:`~ratheal.surrogate.curve_estimator.CurveGP` share (same parameter names)."""
+    """The GP settings that :class:`GPSurrogate` and
+    :class:`~ratheal.surrogate.curve_estimator.CurveGP` share, and the kernel and feature
+    scaling made from them.
+
+    The estimators are keyword-only dataclasses over these fields (``eq`` and ``repr`` left to
+    scikit-learn): their generated ``__init__`` only stores the parameters, as scikit-learn's
+    ``get_params``/``clone`` require, and the shared parameters are declared once.
+    """
+
+    kernel: str = "matern52"
+    n_restarts_optimizer: int = 5
+    random_state: int = 0
+    input_features: tuple[str, ...] = DEFAULT_FEATURES
+    length_scale_bounds: tuple[float, float] = (1e-2, 1e2)
+    constant_value_bounds: tuple[float, float] = (1e-3, 1e5)
+    noise_level_bounds: tuple[float, float] = (1e-6, 1e-1)
+    normalize_y: bool = True
 
     def _make_kernel(self, n_features: int):
         return make_kernel(self.kernel, n_features, length_scale_bounds=self.length_scale_bounds,
@@ -56,6 +73,7 @@ class _GPSettingsMixin:
         return scale_features(feature_matrix(X, self.input_features_), self.feature_bounds_)
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     """Gaussian-process regression of the sigmoid parameters (a, b, t0) on a scenario.
 
@@ -94,28 +112,7 @@ class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
         The optimiser's convergence warnings (e.g. a hyper-parameter at a bound), per output.
     """
 
-    def __init__(
-        self,
-        *,
-        kernel: str = "matern52",
-        n_restarts_optimizer: int = 5,
-        random_state: int = 0,
-        input_features: tuple[str, ...] = DEFAULT_FEATURES,
-        output_transforms: tuple[str, ...] = DEFAULT_OUTPUT_TRANSFORMS,
-        length_scale_bounds: tuple[float, float] = (1e-2, 1e2),
-        constant_value_bounds: tuple[float, float] = (1e-3, 1e5),
-        noise_level_bounds: tuple[float, float] = (1e-6, 1e-1),
-        normalize_y: bool = True,
-    ) -> None:
-        self.kernel = kernel
-        self.n_restarts_optimizer = n_restarts_optimizer
-        self.random_state = random_state
-        self.input_features = input_features
-        self.output_transforms = output_transforms
-        self.length_scale_bounds = length_scale_bounds
-        self.constant_value_bounds = constant_value_bounds
-        self.noise_level_bounds = noise_level_bounds
-        self.normalize_y = normalize_y
+    output_transforms: tuple[str, ...] = DEFAULT_OUTPUT_TRANSFORMS
 
     # -- helpers -------------------------------------------------------------------------------
 
