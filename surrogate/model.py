@@ -9,6 +9,7 @@ import numpy as np
 
 from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing, time_to_heal
 from ratheal.surrogate.band import Z95, kc_band, natural_params, t_heal_interval
+from ratheal.surrogate.blas_threads import limited_blas_threads
 from ratheal.surrogate.curve_basis import CurveBasis
 from ratheal.surrogate.gp_numpy import NumpyGP
 from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
@@ -112,8 +113,13 @@ class SurrogateModel:
         """
         inputs = np.asarray(inputs, dtype=float)
         days = np.asarray(days, dtype=float)
+        with limited_blas_threads(inputs.shape[0]):
+            return self._evaluate_chunks(inputs, days)
+
+    def _evaluate_chunks(self, inputs: np.ndarray, days: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`evaluate` by blocks of :data:`CHUNK_SCENARIOS` scenarios."""
         if inputs.shape[0] > CHUNK_SCENARIOS:
-            parts = [self.evaluate(inputs[i : i + CHUNK_SCENARIOS], days)
+            parts = [self._evaluate_chunks(inputs[i : i + CHUNK_SCENARIOS], days)
                      for i in range(0, inputs.shape[0], CHUNK_SCENARIOS)]
             return {k: (np.concatenate([p[k] for p in parts]) if parts[0][k].ndim else parts[0][k])
                     for k in parts[0]}
