@@ -8,12 +8,13 @@ import sys
 
 import meshio
 import pytest
+from cli_console import assert_input_error
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
     code = "from ratheal.cli.app import main; main()"
     return subprocess.run([sys.executable, "-c", code, "bending-test", *args],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
 def test_json_output_and_vtu_export(tmp_path):
@@ -49,13 +50,15 @@ def test_table_output_lists_ei_and_kc():
         (["--element-size", "nan"], "element_size_mm must be a finite number"),
         (["--axis", "z"], "unknown axis 'z'"),
         (["--format", "xml"], "unknown format 'xml'"),
-        (["--export", "out.txt"], "must name a .vtu file"),
+        (["--export", "{tmp}/out.txt"], "must name a .vtu file"),
     ],
 )
-def test_bad_input_one_line_exit_2(args, message):
-    done = run_cli(*args)
+def test_bad_input_one_line_exit_2(args, message, tmp_path):
+    done = run_cli(*(a.replace("{tmp}", str(tmp_path)) for a in args), cwd=tmp_path)
     assert done.returncode == 2
     assert done.stdout == ""
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
     assert "Traceback" not in done.stderr
+    assert_input_error(done.returncode, done.stdout, done.stderr, message)
+    assert not list(tmp_path.iterdir())  # refused before writing anything

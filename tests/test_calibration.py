@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_console import assert_input_error, console
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
@@ -258,21 +259,25 @@ def test_calibrate_command(tmp_path):
         (["--backend", "mpi"], "--backend must be one of loky, dask"),
     ],
 )
-def test_calibrate_bad_usage_is_an_input_error(extra, message):
-    result = runner.invoke(app_module.app, ["calibrate", "--targets",
-                                            str(REPO / "examples" / "calibration_targets.csv"),
-                                            *extra])
+def test_calibrate_bad_usage_is_an_input_error(extra, message, tmp_path, monkeypatch, capsys):
+    args = ["calibrate", "--targets", str(REPO / "examples" / "calibration_targets.csv"),
+            "--store", str(tmp_path / "store"), "--out", str(tmp_path / "out"), *extra]
+    result = runner.invoke(app_module.app, args)
     assert isinstance(result.exception, InputError) and message in str(result.exception)
+    assert_input_error(*console(monkeypatch, capsys, *args), message)
+    assert not list(tmp_path.iterdir())  # refused before anything was written
 
 
 def test_calibrate_bad_targets_row_is_one_error_line_and_exit_code_2(tmp_path):
     bad = _write(tmp_path / "bad.csv", "bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean\n"
                                        "400,102,1,35,x\n")
-    done = subprocess.run([sys.executable, "-c", DRIVER, "calibrate", "--targets", str(bad)],
+    done = subprocess.run([sys.executable, "-c", DRIVER, "calibrate", "--targets", str(bad),
+                           "--store", str(tmp_path / "store"), "--out", str(tmp_path / "out")],
                           capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2
+    assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.strip() == (f"error: {bad}: data row 1 (line 2), column kc_mean: not a "
                                    "number: 'x'")
+    assert not (tmp_path / "store").exists() and not (tmp_path / "out").exists()
 
 
 # --- recovery with the FE model ---------------------------------------------------------------

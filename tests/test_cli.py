@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 import typer
+from cli_console import assert_input_error, console
 from retrain_doubles import SIMULATOR
 from surrogate_synth import grid_inputs, lhs_inputs, make_table
 from typer.testing import CliRunner
@@ -180,7 +181,7 @@ def test_grid_commands(tmp_path):
     assert "time to heal (days), gap" in runner.invoke(APP, ["grid", "report", *common]).stdout
 
 
-def test_predict_train_validate_commands(home, tables, tmp_path):
+def test_predict_train_validate_commands(home, tables, tmp_path, monkeypatch, capsys):
     args = ["predict", "--bodyweight", "400", "--kax", "50", "--gap", "1"]
     data = _json(runner.invoke(APP, [*args, "--format", "json"]), "predict")
     current = json.loads((home / "current").read_text())["model"]
@@ -206,6 +207,8 @@ def test_predict_train_validate_commands(home, tables, tmp_path):
     bad_kernel = runner.invoke(APP, [*train, "--kernel", "gauss"])
     assert bad_kernel.exit_code != 0 and "--kernel must be auto or one of" in str(
         bad_kernel.exception)  # InputError: exit code 2 from the console entry point
+    assert_input_error(*console(monkeypatch, capsys, *train, "--kernel", "gauss"),
+                       ["--kernel must be auto or one of", "'gauss'"])
     assert _csv(runner.invoke(APP, [*train, "--format", "csv"]))[0]["validation.n_scenarios"] \
         == "10"
 
@@ -218,9 +221,11 @@ def test_predict_train_validate_commands(home, tables, tmp_path):
     refused = runner.invoke(APP, [*val, "--store"])  # store models never change
     assert refused.exit_code != 0 and "does not modify models of the model store" in str(
         refused.exception)
+    assert_input_error(*console(monkeypatch, capsys, *val, "--store"),
+                       "--store does not modify models of the model store")
 
 
-def test_retrain_and_models_commands(home, tables, tmp_path):
+def test_retrain_and_models_commands(home, tables, tmp_path, monkeypatch, capsys):
     first = json.loads((home / "current").read_text())["model"]
     retrain = ["retrain", "--data", str(tables / "train.parquet"), "--validation",
                str(tables / "validation.parquet"), "--simulator", SIMULATOR, "--restarts", "0",
@@ -251,6 +256,8 @@ def test_retrain_and_models_commands(home, tables, tmp_path):
     assert again.exit_code == 0 and f"current model: {new}" in again.stdout
     same = runner.invoke(APP, ["models", "rollback", new])
     assert same.exit_code != 0 and "already the current model" in str(same.exception)
+    assert_input_error(*console(monkeypatch, capsys, "models", "rollback", new),
+                       f"{new} is already the current model")
 
     hist = _json(runner.invoke(APP, ["models", "history", "--format", "json"]), "models history")
     assert [e["event"] for e in hist["entries"]] == ["add", "retrain", "retrain", "retrain",
@@ -299,10 +306,13 @@ def test_every_command_is_documented_tested_and_has_format_and_an_example():
         assert "Example:" in runner.invoke(APP, [group, "--help"]).stdout
 
 
-def test_bad_format_is_exit_code_2_everywhere(home):
+def test_bad_format_is_exit_code_2_everywhere(home, monkeypatch, capsys):
     for name in ("models list", "models history", "bending-test", "grid designs"):
         result = runner.invoke(APP, [*name.split(), "--format", "xml"])
         assert result.exit_code != 0 and "format" in str(result.exception), name
+        line = assert_input_error(*console(monkeypatch, capsys, *name.split(), "--format",
+                                           "xml"), "format")
+        assert "'xml'" in line, name
 
 
 def _process(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:

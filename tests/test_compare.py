@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_console import assert_input_error, console
 from surrogate_synth import trained_synthetic, truth
 from typer.testing import CliRunner
 
@@ -183,7 +184,7 @@ def test_heal_map_follows_the_trends_of_the_model(model):
     assert one.t_heal[3, 4] == pytest.approx(expected, abs=1.5)  # 400 g, 50 N/mm
 
 
-def test_heal_map_command(stem, tmp_path):
+def test_heal_map_command(stem, tmp_path, monkeypatch, capsys):
     png = tmp_path / "fig6.png"
     result = runner.invoke(app_module.app, ["heal-map", "--model", str(stem), "--plot",
                                             str(png)])
@@ -197,3 +198,5 @@ def test_heal_map_command(stem, tmp_path):
                         "t_heal_upper_days") and len(lines) == 1 + 7 * 8
     bad = runner.invoke(app_module.app, ["heal-map", "--model", str(stem), "--gaps", "0"])
     assert isinstance(bad.exception, InputError)
+    assert_input_error(*console(monkeypatch, capsys, "heal-map", "--model", str(stem), "--gaps",
+                                "0"), ["--gaps", "> 0"])

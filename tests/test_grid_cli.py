@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from cli_console import assert_input_error
 from typer.testing import CliRunner
 
 from ratheal.cli import app as app_module
@@ -135,9 +137,10 @@ def test_missing_column_exits_2(monkeypatch, capsys, tmp_path: Path) -> None:
     ],
 )
 def test_bad_options_exit_2(monkeypatch, capsys, tmp_path, args, expected) -> None:
-    code, _, err = _main(monkeypatch, capsys, "grid", "run", "--store", str(tmp_path / "s"),
-                         "--simulator", TEST_SIM, *args)
+    code, out, err = _main(monkeypatch, capsys, "grid", "run", "--store", str(tmp_path / "s"),
+                           "--simulator", TEST_SIM, *args)
     assert code == 2 and expected in err
+    assert_input_error(code, out, err, expected)
     assert not (tmp_path / "s").exists()
 
 
@@ -242,16 +245,24 @@ def test_thresholds_preset_keys_runs_apart(grid_app, tmp_path: Path) -> None:
 
 
 def test_package_store_refuses_other_settings(monkeypatch, capsys, tmp_path: Path) -> None:
-    from ratheal.training_data.store import PACKAGE_STORE
+    from ratheal.training_data import store as store_module
 
     monkeypatch.delenv("RATHEAL_GRID_STORE", raising=False)
+    # A copy of the package's store stands in for it (the default store without
+    # $RATHEAL_GRID_STORE), so that a regression that ran anyway would write here, not into
+    # the repository.
+    package_store = tmp_path / "package"
+    shutil.copytree(store_module.PACKAGE_STORE / "data", package_store / "data")
+    monkeypatch.setattr(store_module, "PACKAGE_STORE", package_store)
 
     def shipped_files() -> list[str]:
-        return sorted(p.name for p in (PACKAGE_STORE / "data").glob("*"))
+        return sorted(p.name for p in (package_store / "data").glob("*"))
 
     before = shipped_files()
-    code, _, err = _main(monkeypatch, capsys, "grid", "run", "--design", "validation",
-                         "--thresholds", "sheep", "--jobs", "1")
+    code, out, err = _main(monkeypatch, capsys, "grid", "run", "--design", "validation",
+                           "--thresholds", "sheep", "--jobs", "1")
     assert code == 2
     assert err.count("\n") == 1 and "need their own --store" in err
+    assert_input_error(code, out, err, "need their own --store")
     assert shipped_files() == before
+    assert sorted(p.name for p in package_store.iterdir()) == ["data"]  # no runs/ either

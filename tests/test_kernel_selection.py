@@ -5,11 +5,11 @@ from __future__ import annotations
 import functools
 
 import pytest
+from surrogate_synth import grid_inputs, lhs_inputs, make_table
 
 from ratheal.surrogate.estimator import GPSurrogate
 from ratheal.surrogate.retrain import _curve_params
 from ratheal.surrogate.training import train_surrogate
-from tests.surrogate_synth import grid_inputs, lhs_inputs, make_table
 
 KERNELS = ["matern52", "matern12"]
 

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_console import assert_input_error, console
 from surrogate_synth import trained_synthetic
 from typer.testing import CliRunner
 
@@ -124,10 +125,13 @@ def test_sensitivity_command_formats_and_plot(stem, tmp_path):
     (["--sd-bodyweight", "-5"], "--sd-bodyweight must be >= 0"),
     (["--sd-gap", "x"], "--sd-gap must be a number"),
     (["--samples", "1"], "--samples must be >= 2"),
-    (["--plot", "out.gif"], "--plot must end in"),
+    (["--plot", "{tmp}/out.gif"], "--plot must end in"),
     (["--format", "xml"], "--format must be one of"),
 ])
-def test_sensitivity_bad_input(stem, extra, message):
-    result = runner.invoke(app_module.app, ["sensitivity", "--bodyweight", "400", "--kax", "30",
-                                            "--gap", "1", "--model", str(stem), *extra])
+def test_sensitivity_bad_input(stem, extra, message, tmp_path, monkeypatch, capsys):
+    args = ["sensitivity", "--bodyweight", "400", "--kax", "30", "--gap", "1", "--model",
+            str(stem), *(a.replace("{tmp}", str(tmp_path)) for a in extra)]
+    result = runner.invoke(app_module.app, args)
     assert isinstance(result.exception, InputError) and message in str(result.exception)
+    assert_input_error(*console(monkeypatch, capsys, *args), message)
+    assert not list(tmp_path.iterdir())

@@ -9,6 +9,7 @@ import sys
 import meshio
 import numpy as np
 import pytest
+from cli_console import assert_input_error
 
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.errors import InputError
@@ -61,27 +62,38 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(
-    "args",
+    ("args", "parts"),
     [
-        ["--bodyweight", "0", "--kax", "30", "--gap", "1"],
-        ["--bodyweight", "400", "--kax", "-3", "--gap", "1"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "nan"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "0"],
-        ["--bodyweight", "abc", "--kax", "30", "--gap", "1"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "-1"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "nan"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "-0.1"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "inf"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "-0.5"],
-        ["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "nan"],
+        (["--bodyweight", "0", "--kax", "30", "--gap", "1"],
+         ["bodyweight", "must be > 0", "got 0"]),
+        (["--bodyweight", "400", "--kax", "-3", "--gap", "1"], ["kax", "must be > 0", "got -3"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "nan"], ["gap", "finite", "got nan"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "0"],
+         ["--days must be >= 1", "got 0"]),
+        (["--bodyweight", "abc", "--kax", "30", "--gap", "1"],
+         ["Invalid value for '--bodyweight'"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
+         ["unknown thresholds 'dog'"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "-1"],
+         ["--stimulus-radius must be a number >= 0", "got -1.0"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "nan"],
+         ["--stimulus-radius must be a number >= 0", "got nan"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "-0.1"],
+         ["--rate-ramp-fraction must be a number >= 0", "got -0.1"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "inf"],
+         ["--rate-ramp-fraction must be a number >= 0", "got inf"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "-0.5"],
+         ["--progenitor-diffusion must be a number >= 0", "got -0.5"]),
+        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "nan"],
+         ["--progenitor-diffusion must be a number >= 0", "got nan"]),
     ],
 )
-def test_cli_bad_input_is_one_line_and_exit_2(args):
+def test_cli_bad_input_is_one_line_and_exit_2(args, parts):
     done = run_cli("simulate", *args)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr
     assert done.stdout == ""
+    assert_input_error(done.returncode, done.stdout, done.stderr, parts)
 
 
 def test_cli_outputs_json_csv_vtu_plot_and_warns_outside_range(tmp_path):
