@@ -284,9 +284,9 @@ def test_sigkill_at_every_later_stage_leaves_the_current_model_untouched(store, 
 
 
 READER = """
-import json, math, pathlib, sys
+import json, math, os, pathlib, sys
 from ratheal.surrogate import predict
-stop = pathlib.Path(sys.argv[1])
+stop, progress = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
 seen, errors, n = {}, [], 0
 while True:
     try:
@@ -296,6 +296,9 @@ while True:
     except Exception as exc:
         errors.append(repr(exc))
     n += 1
+    if n % 5 == 0:  # how many predictions so far, for the swapping side
+        progress.with_suffix(".tmp").write_text(str(n))
+        os.replace(progress.with_suffix(".tmp"), progress)
     if n == 1:
         print("ready", flush=True)
     if stop.exists():
@@ -304,10 +307,22 @@ print(json.dumps({"n": n, "seen": seen, "errors": errors[:5], "n_errors": len(er
 """
 
 
+def _predictions_made(progress: Path) -> int:
+    """How many predictions the READER process has reported so far."""
+    try:
+        return int(progress.read_text())
+    except (FileNotFoundError, ValueError):
+        return 0
+
+
+#: Predictions the reader must make while the swaps go on (counted, not timed).
+PREDICTIONS_DURING_SWAPS = 60
+
+
 def test_predictions_in_another_process_never_fail_during_swaps(store, tables, tmp_path):
-    stop = tmp_path / "stop"
-    reader = subprocess.Popen([sys.executable, "-c", READER, str(stop)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True,
+    stop, progress = tmp_path / "stop", tmp_path / "progress"
+    reader = subprocess.Popen([sys.executable, "-c", READER, str(stop), str(progress)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               env={**os.environ, "RATHEAL_HOME": str(store.root)})
     try:
         assert reader.stdout.readline().strip() == "ready", reader.stderr.read()
@@ -315,10 +330,16 @@ def test_predictions_in_another_process_never_fail_during_swaps(store, tables, t
         report = _retrain(tables, "--budget-runs", "8")  # a real promotion ...
         assert report["promoted"]
         second = report["model"]
-        with store.lock("test"):  # ... then 200 more swaps as fast as they go
-            for i in range(200):
+        # ... then at least 200 more swaps as fast as they go, and on until the reader has made
+        # PREDICTIONS_DURING_SWAPS predictions meanwhile: on a loaded machine it only takes
+        # longer (the deadline is a guard against a hung reader, not a speed requirement).
+        deadline = time.monotonic() + 600
+        with store.lock("test"):
+            start, i = _predictions_made(progress), 0
+            while i < 200 or _predictions_made(progress) < start + PREDICTIONS_DURING_SWAPS:
                 store.switch(first if i % 2 == 0 else second)
-        time.sleep(0.2)
+                i += 1
+                assert time.monotonic() < deadline, "the reader stopped predicting"
     finally:
         stop.touch()
         out, err = reader.communicate(timeout=60)
@@ -333,13 +354,11 @@ def test_predictions_in_another_process_never_fail_during_swaps(store, tables, t
 @pytest.mark.slow
 def test_small_real_retrain_with_the_fe_model(store, tables):
     """Three 6-day coarse-mesh FE runs (ratheal.fe_core.simulate), refit, validate, decide."""
-    t0 = time.perf_counter()
     result = runner.invoke(app_module.app, [
         "retrain", "--data", str(tables / "train.parquet"), "--validation",
         str(tables / "validation.parquet"), "--resolution", "coarse", "--days", "6",
         "--budget-runs", "3", "--jobs", "1", "--restarts", "0", "--seed", "3", "--format",
         "json"])
-    seconds = time.perf_counter() - t0
     assert result.exit_code == 0, (result.output, result.exception)
     report = json.loads(result.stdout)
     assert report["runs_added"] == 3 and report["runs_failed"] == 0
@@ -356,4 +375,6 @@ def test_small_real_retrain_with_the_fe_model(store, tables):
     assert report["promoted"] == all(g["passed"] for g in report["gates"])
     assert store.history()[-1]["runs_added"] == 3
     load_model(store.current().stem)
-    assert seconds < 120, f"the small real retrain took {seconds:.0f} s"
+    # Its wall time is measured by benchmarks/bench_small_retrain.py (not asserted here: a
+    # loaded machine makes any limit flaky); what makes it small is counted instead:
+    assert sum(len(r["result"]["days"]) for r in records.values()) == 3 * 7  # FE days solved
