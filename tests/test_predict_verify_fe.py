@@ -1,11 +1,11 @@
 """``ratheal predict --verify`` with the real FE model, on the shipped surrogate.
 
-``--verify`` runs ``ratheal.fe_core.simulate`` with the FE defaults (default mesh, 84 days: many
-minutes). Here the same real simulator runs at the coarse mesh over :data:`DAYS` days — the
-settings are the only thing changed, by wrapping ``simulate`` — so that the whole command path
-(FE run with its progress, sigmoid fit of the FE curve, deviation, band coverage, JSON) is
-exercised in seconds. The figures it reports are recomputed here from a second, independent
-run of the same simulation and from the model itself.
+``--verify`` runs the FE simulator (``ratheal.fe_core.simulate``) with the FE defaults (default
+mesh, 84 days: many minutes). Here the same real simulator runs at the coarse mesh over
+:data:`DAYS` days — the settings are the only thing changed, by wrapping ``simulate`` — so that
+the whole command path (FE run with its progress, sigmoid fit of the FE curve, deviation, band
+coverage, JSON) is exercised in seconds. The figures it reports are recomputed here from a
+second, independent run of the same simulation and from the model itself.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
 import ratheal.fe_core as fe_core
+from ratheal.fe_core import healing_loop
 from ratheal.fe_core.healing_loop import simulate as real_simulate
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
@@ -39,7 +40,8 @@ def test_verify_runs_the_fe_model_and_reports_its_deviation(monkeypatch):
         calls.append(scenario)
         return real_simulate(scenario, SETTINGS, progress=progress)
 
-    # --verify looks the simulator up as ratheal.fe_core.simulate at call time
+    # --verify calls ratheal.fe_core.healing_loop.simulate (the package's ``simulate``)
+    monkeypatch.setattr(healing_loop, "simulate", coarse_short)
     monkeypatch.setattr(fe_core, "simulate", coarse_short, raising=False)
     result = CliRunner().invoke(app_module.app, [
         "predict", "--bodyweight", "400", "--kax", "50", "--gap", "1", "--verify",

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_console import assert_input_error, console
 from typer.testing import CliRunner
 
 pytest.importorskip("uvicorn")
@@ -89,9 +90,11 @@ def test_several_workers_get_the_factory_and_the_settings(fake_uvicorn, monkeypa
     (["--workers", "0"], "--workers must be ≥ 1"),
     (["--model", "no-such-id"], "--model: no model 'no-such-id' in the model store"),
 ])
-def test_bad_options_are_input_errors(fake_uvicorn, args, message):
+def test_bad_options_are_input_errors(fake_uvicorn, args, message, monkeypatch, capsys):
     from ratheal.fe_core.errors import InputError
 
     result = run_serve(*args)
     assert isinstance(result.exception, InputError) and message in str(result.exception)
+    assert fake_uvicorn == []
+    assert_input_error(*console(monkeypatch, capsys, "serve", *args), message)
     assert fake_uvicorn == []
