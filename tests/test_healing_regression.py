@@ -26,13 +26,15 @@ from healing_reference import (
     simulate_scenario,
 )
 
-#: Allowed |Kc − recorded| in % of intact. Evidence (CONTRIBUTING.md, "Tests that guard what
-#: ratheal ships"): the simulation is deterministic run to run at the same thread count, and
-#: other thread counts and the other linear solver move the recorded figures far less than this
-#: (see CONTRIBUTING.md for the measured differences); 0.01 % of intact is 3,000 times smaller
-#: than a change of 30 % of intact and catches any change of the model's numbers.
+#: Allowed |Kc − recorded| in % of intact. Measured (``python tests/healing_reference.py --check``,
+#: PARDISO, 2026-12-18): two more runs with two math-library threads gave the recorded figures bit
+#: for bit (the simulation is deterministic); with one thread Kc of the flexible case moved by at
+#: most 9.2e-10 % of intact and the tissue fractions not at all. 0.01 % of intact leaves seven
+#: orders of magnitude for other BLAS/PARDISO builds and is 3,000 times smaller than a change of
+#: 30 % of intact. (SuperLU, the fallback solver, was not compared.)
 KC_TOLERANCE_PERCENT = 0.01
-#: Allowed |fraction − recorded| of the gap's tissue fractions on day 35 (volume fractions).
+#: Allowed |fraction − recorded| of the gap's tissue fractions on day 35 (volume fractions;
+#: measured differences: 0 in all three runs).
 FRACTION_TOLERANCE = 1e-4
 
 

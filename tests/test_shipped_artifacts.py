@@ -31,11 +31,13 @@ from ratheal.surrogate.table import (
 
 #: Recomputed validation figures must equal the stored ones to this (absolute, in their units).
 TOLERANCE = 1e-6
-#: How to rebuild the shipped tables and model after a change of the FE defaults (docs/DATA.md).
-REBUILD = ("rebuild the shipped tables with `ratheal grid run --design train`, "
-           "`ratheal grid run --design validation` and `ratheal grid run --design active` "
-           "(docs/DATA.md), then retrain the shipped model with `ratheal train` (writes "
-           "surrogate/models/surrogate.npz + .json) and commit tables and model together")
+#: How to rebuild the shipped tables and model after a change of the FE defaults
+#: (CONTRIBUTING.md, "Regenerate the dataset" and "Regenerate the model").
+REBUILD = ("rebuild the shipped tables with `ratheal grid run --design validation`, "
+           "`ratheal grid run --design train` and the active-learning runs (CONTRIBUTING.md, "
+           "'Regenerate the dataset'), then retrain the shipped model with `ratheal train` "
+           "(writes surrogate/models/surrogate.npz + .json; 'Regenerate the model') and commit "
+           "tables and model together")
 RETRAIN = ("retrain the shipped model with `ratheal train` (writes surrogate/models/"
            "surrogate.npz + .json from the shipped tables) and commit it")
 
