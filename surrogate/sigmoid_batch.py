@@ -89,9 +89,33 @@ def _solve3(mat: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(x), x, 0.0)
 
 
+def _normal_equations(p, s, u, y):
+    """JᵀJ (m, 3, 3) and Jᵀr (m, 3) at ``p`` from its logistic ``s`` and scaled days ``u``
+    (the values of :func:`_jacobian` and :func:`_cost`, without a second logistic)."""
+    a, b = p[:, 0, None], p[:, 1, None]
+    slope = a * s * (1.0 - s) / b  # dKc/dt, as curves.sigmoid_jacobian
+    jac = np.stack([s, -slope * u, -slope], axis=-1)
+    jac_t = jac.transpose(0, 2, 1)
+    return jac_t @ jac, (jac_t @ (a * s - y)[:, :, None])[:, :, 0]
+
+
+def _scaled_days(days, p):
+    """(t − t0)/b and its logistic for each curve, shape (m, T) each."""
+    u = (days - p[:, 2, None]) / p[:, 1, None]
+    return u, logistic(u)
+
+
 def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9):
+    """Damped Gauss–Newton of many curves at once (see the module docstring).
+
+    The logistic of each curve's current point, and its normal equations, are kept from the
+    step that reached it: a rejected step leaves them as they are, so one logistic per active
+    curve and iteration is computed (the trial's)."""
     p = p.copy()
-    cost = _cost(days, y, p)
+    u, s = _scaled_days(days, p)
+    r = p[:, 0, None] * s - y
+    cost = 0.5 * np.einsum("ij,ij->i", r, r)
+    jtj, grad = _normal_equations(p, s, u, y)
     lam = np.full(p.shape[0], 1e-3)
     active = np.arange(p.shape[0])
     eye = np.eye(3)
@@ -99,17 +123,17 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9)
     for _ in range(max_iterations):
         if active.size == 0:
             break
-        pa, ya = (p, y) if everyone else (p[active], y[active])
-        kc, jac = _jacobian(days, pa)
-        jac_t = jac.transpose(0, 2, 1)
-        jtj = jac_t @ jac
-        grad = (jac_t @ (kc - ya)[:, :, None])[:, :, 0]
-        lam_a = lam if everyone else lam[active]
-        lhs = jtj + (lam_a[:, None] * (np.einsum("mii->mi", jtj) + 1e-12))[:, :, None] * eye
-        trial = np.clip(pa - _solve3(lhs, grad), low, high)
+        if everyone:
+            pa, ya, jtj_a, grad_a, lam_a, old = p, y, jtj, grad, lam, cost.copy()
+        else:
+            pa, ya, jtj_a, grad_a = p[active], y[active], jtj[active], grad[active]
+            lam_a, old = lam[active], cost[active]
+        lhs = jtj_a + (lam_a[:, None] * (np.einsum("mii->mi", jtj_a) + 1e-12))[:, :, None] * eye
+        trial = np.clip(pa - _solve3(lhs, grad_a), low, high)
         tiny = np.all(np.abs(trial - pa) <= xtol * (np.abs(pa) + xtol), axis=1)
-        new_cost = _cost(days, ya, trial)
-        old = cost.copy() if everyone else cost[active]
+        tu, ts = _scaled_days(days, trial)
+        tr = trial[:, 0, None] * ts - ya
+        new_cost = 0.5 * np.einsum("ij,ij->i", tr, tr)
         better = new_cost < old
         idx = active[better]
         p[idx] = trial[better]
@@ -118,6 +142,10 @@ def _levenberg_marquardt(days, y, p, low, high, max_iterations, rtol, xtol=1e-9)
         lam[active] = lam_a
         change = old - np.where(better, new_cost, old)
         done = (better & (change <= rtol * np.maximum(old, 1e-30))) | tiny | (lam_a > 1e12)
+        moved = better & ~done  # curves that go on from a new point need its normal equations
+        if moved.any():
+            jtj[active[moved]], grad[active[moved]] = _normal_equations(
+                trial[moved], ts[moved], tu[moved], ya[moved])
         if done.any():
             active = active[~done]
             everyone = False
