@@ -18,10 +18,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -46,11 +48,11 @@ def scenarios(n: int, seed: int = 7) -> np.ndarray:
                             rng.uniform(0.2, 4.0, n)])
 
 
-def dump(out_path: str, n: int, model: str) -> None:
+def dump(out_path: str, n: int | str, model: str) -> None:
     """Run every case with the ``ratheal`` on ``sys.path`` and save the outputs to ``out_path``."""
     from ratheal.surrogate.prediction import predict
 
-    x = scenarios(n)
+    x = scenarios(int(n))
     arrays: dict[str, np.ndarray] = {}
 
     def keep(tag: str, pred) -> None:
@@ -68,7 +70,10 @@ def dump(out_path: str, n: int, model: str) -> None:
     np.savez(out_path, **arrays)
 
 
-def _old_outputs(rev: str, n: int, model: str, workdir: Path) -> dict[str, np.ndarray]:
+@contextlib.contextmanager
+def revision_package(rev: str, workdir: Path) -> Iterator[Path]:
+    """A directory to put on ``PYTHONPATH`` to import ``ratheal`` as of git revision ``rev``
+    (a temporary detached worktree of this repository, removed afterwards)."""
     tree = workdir / "tree"
     subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), rev],
                    check=True, capture_output=True)
@@ -77,18 +82,28 @@ def _old_outputs(rev: str, n: int, model: str, workdir: Path) -> dict[str, np.nd
         pkg.mkdir(parents=True)
         for name in PACKAGES:
             (pkg / name).symlink_to(tree / name)
-        out = workdir / "old.npz"
-        env = {**os.environ, "PYTHONPATH": str(workdir / "pkg")}
-        code = ("import sys; sys.path.insert(0, sys.argv[1]); import runpy; "
-                "m = runpy.run_path(sys.argv[2]); m['dump'](sys.argv[3], int(sys.argv[4]), "
-                "sys.argv[5])")
-        subprocess.run([sys.executable, "-c", code, str(workdir / "pkg"), __file__, str(out),
-                        str(n), model], check=True, env=env, cwd=workdir)
-        with np.load(out) as data:
-            return dict(data)
+        yield workdir / "pkg"
     finally:
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)],
                        check=False, capture_output=True)
+
+
+def run_at_revision(pkg: Path, script: str, function: str, *args: str) -> None:
+    """Call ``function(*args)`` of ``script`` in a subprocess that imports ``ratheal`` from
+    ``pkg`` (:func:`revision_package`)."""
+    env = {**os.environ, "PYTHONPATH": str(pkg)}
+    code = ("import sys, runpy; sys.path.insert(0, sys.argv[1]); "
+            "runpy.run_path(sys.argv[2])[sys.argv[3]](*sys.argv[4:])")
+    subprocess.run([sys.executable, "-c", code, str(pkg), script, function, *args],
+                   check=True, env=env, cwd=pkg)
+
+
+def _old_outputs(rev: str, n: int, model: str, workdir: Path) -> dict[str, np.ndarray]:
+    out = workdir / "old.npz"
+    with revision_package(rev, workdir) as pkg:
+        run_at_revision(pkg, __file__, "dump", str(out), str(n), model)
+    with np.load(out) as data:
+        return dict(data)
 
 
 def relative_difference(old: np.ndarray, new: np.ndarray) -> float:

@@ -30,24 +30,35 @@ ARRAY_FIELDS = ("x_train", "alpha", "l_inv", "length_scale", "scalars")
 def _squared_distances(xs: np.ndarray, xt: np.ndarray) -> np.ndarray:
     """Squared distances between the rows of ``xs`` (..., m, d) and ``xt`` (..., p, d), shape
     (..., m, p), from exact coordinate differences (d = 3: no |x|²+|y|²−2xy cancellation)."""
-    sq = np.zeros(np.broadcast_shapes(xs.shape[:-2], xt.shape[:-2])
-                  + (xs.shape[-2], xt.shape[-2]))
+    shape = (np.broadcast_shapes(xs.shape[:-2], xt.shape[:-2])
+             + (xs.shape[-2], xt.shape[-2]))
+    sq = np.zeros(shape)
+    diff = np.empty(shape)
     for j in range(xs.shape[-1]):
-        diff = xs[..., :, None, j] - xt[..., None, :, j]
-        sq += diff * diff
+        np.subtract(xs[..., :, None, j], xt[..., None, :, j], out=diff)
+        diff *= diff
+        sq += diff
     return sq
 
 
 def _stationary_kernel(sq: np.ndarray, nu: float) -> np.ndarray:
-    """Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel of squared scaled distances ``sq``."""
+    """Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel of squared scaled distances ``sq``.
+
+    ``sq`` is overwritten: the kernel is computed in place where ν allows (large batches are
+    memory-bound), with the same operations, so the same values, as written out."""
     if nu == math.inf:
-        return np.exp(-0.5 * sq)
-    r = np.sqrt(sq)
+        sq *= -0.5
+        return np.exp(sq, out=sq)
+    r = np.sqrt(sq, out=sq)
     if nu == 0.5:
-        return np.exp(-r)
+        np.negative(r, out=r)
+        return np.exp(r, out=r)
     if nu == 1.5:
         r *= math.sqrt(3.0)
-        return (1.0 + r) * np.exp(-r)
+        decay = np.exp(-r)
+        r += 1.0
+        r *= decay
+        return r
     r *= math.sqrt(5.0)
     return (1.0 + r + r * r / 3.0) * np.exp(-r)
 
@@ -110,7 +121,9 @@ class NumpyGP:
     def cross_kernel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """C·k(x, y) between any two sets of scaled inputs (no noise term), shape (m, p)."""
         sq = _squared_distances(x / self.length_scale, y / self.length_scale)
-        return self.constant * _stationary_kernel(sq, self.nu)
+        k = _stationary_kernel(sq, self.nu)
+        k *= self.constant
+        return k
 
     def predict(
         self, x: np.ndarray, return_std: bool = False
