@@ -45,7 +45,11 @@ def json_ready(value: Any, *, nonfinite_to_none: bool = True) -> Any:
     np = sys.modules.get("numpy")
     if np is not None:
         if isinstance(value, np.ndarray):
-            return json_ready(value.tolist(), nonfinite_to_none=nonfinite_to_none)
+            plain = value.tolist()
+            if value.dtype.kind in "biu" or (value.dtype.kind == "f" and (
+                    not nonfinite_to_none or bool(np.isfinite(value).all()))):
+                return plain  # already plain numbers: nothing to convert element by element
+            return json_ready(plain, nonfinite_to_none=nonfinite_to_none)
         if isinstance(value, np.generic):
             value = value.item()
     if nonfinite_to_none and isinstance(value, float) and not math.isfinite(value):
