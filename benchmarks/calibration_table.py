@@ -1,0 +1,92 @@
+"""Markdown table of every design in a calibration store, scored against a targets file.
+
+Reads the run records of a ``ratheal calibrate`` store (also while the calibration is still
+running: designs whose runs are not all stored are left out), groups them by design (the
+settings hash of the runs), scores each design with ``score_curves`` and prints one row per
+design, best first: the values of the varied settings, Kc and gap tissue per target, the
+score and whether every band and tissue criterion holds.
+
+Usage::
+
+    python benchmarks/calibration_table.py --store data/calibration/proportional-v4 \
+        --targets examples/calibration_targets_paper.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ratheal.fe_core.scenario import Scenario
+from ratheal.training_data.calibration_output import score_curves
+from ratheal.training_data.targets import read_targets
+
+
+def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for key, inner in value.items():
+            _flatten(f"{prefix}.{key}" if prefix else key, inner, out)
+    else:
+        out[prefix] = value
+
+
+def designs_of_store(store: Path) -> dict[str, dict[Scenario, dict[str, Any]]]:
+    """``{settings_hash: {scenario: record}}`` of the store's finished runs."""
+    designs: dict[str, dict[Scenario, dict[str, Any]]] = {}
+    for path in sorted((store / "runs").glob("*.json")):
+        record = json.loads(path.read_text())
+        if record.get("status") != "done":
+            continue
+        s = record["scenario"]
+        scenario = Scenario(s["bodyweight_g"], s["kax_n_per_mm"], s["gap_mm"])
+        designs.setdefault(record["settings_hash"], {})[scenario] = record
+    return designs
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--store", type=Path, required=True)
+    parser.add_argument("--targets", type=Path, required=True)
+    args = parser.parse_args(argv)
+    targets = read_targets(args.targets)
+    rows = []
+    for runs in designs_of_store(args.store).values():
+        if set(targets.scenarios) - set(runs):
+            continue
+        flat = [{} for _ in runs]
+        for out, record in zip(flat, runs.values(), strict=True):
+            _flatten("", record["settings"], out)
+        rows.append((runs, flat[0]))
+    if not rows:
+        print("no design has all its runs stored yet")
+        return 0
+    varied = sorted(k for k in rows[0][1] if len({str(f.get(k)) for _, f in rows}) > 1)
+    table = []
+    for runs, flat in rows:
+        curves = {s: (r["result"]["days"], r["result"]["kc_percent"]) for s, r in runs.items()}
+        gaps = {s: r["result"]["fractions"]["gap"] for s, r in runs.items()}
+        score = score_curves(targets, curves, gaps)
+        table.append((score["score"], flat, runs, score))
+    table.sort(key=lambda row: row[0])
+    head = [k.rsplit(".", 1)[-1] for k in varied]
+    per_target = [f"Kc {t.scenario.kax_n_per_mm:g} N/mm d{t.day:g} ({t.label()})"
+                  for t in targets.targets]
+    print("| " + " | ".join([*head, *per_target, "gap b/c/ct d35 (rigid; flexible)", "score",
+                            "all criteria"]) + " |")
+    print("|---" * (len(head) + len(per_target) + 3) + "|")
+    for score_value, flat, runs, score in table:
+        cells = [f"{flat[k]:.4g}" for k in varied]
+        cells += [f"{k:.1f}" for k in score["kc_sim"]]
+        gap = []
+        for scenario in sorted(runs, key=lambda s: -s.kax_n_per_mm):
+            g = runs[scenario]["result"]["fractions"]["gap"]
+            gap.append(f"{g['bone'][35]:.2f}/{g['cartilage'][35]:.2f}/{g['connective'][35]:.2f}")
+        cells += ["; ".join(gap), f"{score_value:.2f}", "yes" if score["criteria_met"] else "no"]
+        print("| " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
