@@ -79,8 +79,9 @@ OutOpt = Annotated[Path | None, typer.Option(
 
 TargetsOpt = Annotated[Path | None, typer.Option(
     "--targets", metavar="FILE.csv",
-    help="Targets CSV: bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean[,kc_sd] "
-         "(required; see docs/CALIBRATION.md §5).")]
+    help="Targets CSV: bodyweight_g,kax_n_per_mm,gap_mm,day and kc_mean[,kc_sd] or a "
+         "band kc_min/kc_max, optional gap_bone_min/gap_cartilage_min/"
+         "gap_connective_min (required; see docs/CALIBRATION.md §5).")]
 
 
 @app.command("calibrate")

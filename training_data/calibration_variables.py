@@ -27,6 +27,7 @@ __all__ = [
     "get_setting",
     "with_setting",
     "with_settings",
+    "split_bounds",
     "parse_assignments",
     "parse_variable_ranges",
     "check_rule_order",
@@ -88,6 +89,23 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def split_bounds(spec: str) -> tuple[str, float, float]:
+    """``name=low:high`` or ``name=value`` → (name, low, high), stripped.
+
+    Raises
+    ------
+    ValueError
+        If there is no ``=``, no name, or not one or two numbers after it.
+    """
+    name, sep, text = (p.strip() for p in spec.partition("="))
+    if not sep or not name:
+        raise ValueError(spec)
+    bits = [float(b) for b in text.split(":")]
+    if len(bits) not in (1, 2):
+        raise ValueError(spec)
+    return name, bits[0], bits[-1]
+
+
 def parse_assignments(base: ModelSettings, specs: Sequence[str]) -> dict[str, Any]:
     """Parse ``path=value`` settings (``--set``) against ``base``.
 
@@ -139,13 +157,8 @@ def parse_variable_ranges(base: ModelSettings, specs: Sequence[str]) -> dict[str
     """
     ranges: dict[str, tuple[float, float]] = {}
     for spec in specs:
-        name, sep, text = (p.strip() for p in spec.partition("="))
         try:
-            if not sep or not name:
-                raise ValueError
-            bits = [float(b) for b in text.split(":")]
-            if len(bits) not in (1, 2):
-                raise ValueError
+            name, low, high = split_bounds(spec)
         except ValueError:
             raise InputError(f"--vary: cannot read {spec!r} (use section.field=low:high in the "
                              "setting's units, e.g. load.moment_x_bw_mm=25:40)") from None
@@ -153,7 +166,6 @@ def parse_variable_ranges(base: ModelSettings, specs: Sequence[str]) -> dict[str
             raise InputError(f"--vary: {name} is not a real-valued setting")
         if name in ranges or setting_path(name) in map(setting_path, ranges):
             raise InputError(f"--vary: {name} given twice")
-        low, high = bits[0], bits[-1]
         if not (math.isfinite(low) and math.isfinite(high)):
             raise InputError(f"--vary: {name}: bounds must be finite numbers")
         if low > high:

@@ -15,7 +15,11 @@ from typing import Any
 
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.settings import ModelSettings
-from ratheal.training_data.calibration_variables import check_rule_order, with_settings
+from ratheal.training_data.calibration_variables import (
+    check_rule_order,
+    split_bounds,
+    with_settings,
+)
 
 __all__ = [
     "THRESHOLDS",
@@ -108,20 +112,13 @@ def parse_ranges(text: str | Sequence[str] | None) -> dict[str, tuple[float, flo
         parts.extend(p.strip() for p in chunk.split(",") if p.strip())
     ranges: dict[str, tuple[float, float]] = {}
     for part in parts:
-        name, sep, value = part.partition("=")
-        name = name.strip()
         try:
-            if not sep:
-                raise ValueError
-            bits = [float(b) for b in value.split(":")]
-            if len(bits) not in (1, 2):
-                raise ValueError
+            name, low, high = split_bounds(part)
         except ValueError:
             raise InputError(f"--ranges: cannot read {part!r} (use name=low:high or name=value, "
                              "in %, e.g. ev_cart_high=-2:-0.5)") from None
         if name in ranges:
             raise InputError(f"--ranges: {name} given twice")
-        low, high = bits[0], bits[-1]
         if low > high:
             raise InputError(f"--ranges: {name}: low {low:g} % > high {high:g} %")
         ranges[name] = (low / 100.0, high / 100.0)
