@@ -13,13 +13,15 @@ import io
 from dataclasses import fields
 from typing import Any
 
+import orjson
+
 from ratheal.cli.predict_cmd import write_prediction_csv
 from ratheal.cli.serve.holder import Served
 from ratheal.cli.serve.validation import Batch, Query
 from ratheal.surrogate.prediction import Prediction, json_ready, predict
 
-__all__ = ["SHARED_FIELDS", "SCENARIO_FIELDS", "predict_one", "single_answer", "batch_answer",
-           "csv_answer", "model_answer"]
+__all__ = ["SHARED_FIELDS", "SCENARIO_FIELDS", "predict_one", "single_answer", "encode_single",
+           "encode_prediction", "batch_answer", "csv_answer", "model_answer"]
 
 #: Fields of a prediction that every scenario of a batch shares (given once).
 SHARED_FIELDS = ("days", "simulated_days", "t_heal_search_days", "warnings", "fidelity", "model")
@@ -38,6 +40,24 @@ def predict_one(served: Served, query: Query) -> Prediction:
 def single_answer(served: Served, query: Query) -> dict[str, Any]:
     """``GET /v1/predict``: the ``ratheal predict --format json`` document (JSON-ready)."""
     return predict_one(served, query).to_dict()
+
+
+def encode_prediction(prediction: Prediction) -> bytes:
+    """The JSON bytes of ``prediction.to_dict()``, written from the prediction itself.
+
+    orjson writes the dataclass's fields in order, its numpy arrays and floats as the lists of
+    :meth:`~ratheal.surrogate.prediction.Prediction.to_dict` would be, and NaN and ±inf as
+    null, so the bytes are those of ``orjson.dumps(prediction.to_dict())`` without building
+    the nested dicts and lists first (about a tenth of a computed answer's time). Anything
+    orjson does not write natively (e.g. a non-contiguous array) goes through
+    :func:`~ratheal.surrogate.prediction.json_ready`.
+    """
+    return orjson.dumps(prediction, default=json_ready, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def encode_single(served: Served, query: Query) -> bytes:
+    """``GET /v1/predict``: :func:`single_answer` as JSON bytes."""
+    return encode_prediction(predict_one(served, query))
 
 
 def batch_answer(served: Served, batch: Batch) -> dict[str, Any]:

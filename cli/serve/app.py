@@ -2,7 +2,10 @@
 
 Routes: ``GET /v1/predict`` (one scenario), ``GET /v1/predict.csv`` (its curve as CSV),
 ``POST /v1/predict`` (a batch), ``GET /v1/model``, ``GET /v1/health``, ``GET /`` (the page),
-``GET /openapi.json``. Each request takes the served model once from the
+``GET /openapi.json``. ``GET /v1/predict``, the query scripts repeat, is answered before
+FastAPI's routing (:class:`ServiceApp`) with the same status, headers and body as its route,
+which answers whatever the hot path does not (an unexpected error). Each request takes the
+served model once from the
 :class:`~ratheal.cli.serve.holder.ModelHolder` and names it in the header ``X-Ratheal-Model``
 (and in the JSON ``model.id``). Bad input gives a 4xx JSON body
 ``{"error": {"message", "field", "rule"}}``; an unexpected failure a 500 with a log line; the
@@ -14,7 +17,9 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
+from urllib.parse import parse_qsl
 
 import orjson
 from fastapi import FastAPI, Request
@@ -25,9 +30,9 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from ratheal.cli.serve.answers import (
     batch_answer,
     csv_answer,
+    encode_single,
     model_answer,
     predict_one,
-    single_answer,
 )
 from ratheal.cli.serve.holder import LOGGER_NAME, ModelHolder, Served, configure_logging
 from ratheal.cli.serve.page import render_page
@@ -41,8 +46,8 @@ from ratheal.cli.serve.validation import (
 )
 from ratheal.fe_core.errors import InputError
 
-__all__ = ["create_app", "app_from_environment", "MODEL_HEADER", "ENV_MODEL", "ENV_MODEL_DIR",
-           "INLINE_MAX_BODY_BYTES"]
+__all__ = ["create_app", "app_from_environment", "ServiceApp", "MODEL_HEADER", "ENV_MODEL",
+           "ENV_MODEL_DIR", "INLINE_MAX_BODY_BYTES", "PREDICT_PATH"]
 
 #: Response header naming the model that computed the answer.
 MODEL_HEADER = "X-Ratheal-Model"
@@ -52,8 +57,13 @@ ENV_MODEL, ENV_MODEL_DIR = "RATHEAL_SERVE_MODEL", "RATHEAL_SERVE_MODEL_DIR"
 #: ones in a worker thread, so that other requests are still answered meanwhile.
 INLINE_MAX_BODY_BYTES = 4096
 
+#: Path of the one-scenario query (``GET``: the hot path; ``POST``: a batch).
+PREDICT_PATH = "/v1/predict"
+
 log = logging.getLogger(LOGGER_NAME)
 _JSON = "application/json"
+_Message = MutableMapping[str, Any]
+_Send = Callable[[_Message], Awaitable[None]]
 _PARAM_DOCS = [
     {"name": "bodyweight", "in": "query", "required": True, "schema": {"type": "number"},
      "description": "Bodyweight in grams (> 0; validity range 250–550)."},
@@ -115,12 +125,60 @@ def _batch_response(served: Served, body: bytes) -> Response:
     return _json(batch_answer(served, batch), served)
 
 
-def create_app(holder: ModelHolder) -> FastAPI:
+def _query_answer(holder: ModelHolder, query_string: str) -> tuple[int, bytes, Served]:
+    """Status, JSON bytes and model of ``GET /v1/predict?query_string``: the served model's
+    cached answer, else a computed one (cached); a :class:`BadRequest` its error body."""
+    served = holder.current()
+    try:
+        query = query_from_params(parse_qsl(query_string, keep_blank_values=True))
+    except BadRequest as exc:
+        return exc.status, _encode({**exc.to_dict(), "model": served.origin}), served
+    encoded = served.answers.get(query)
+    if encoded is None:
+        encoded = encode_single(served, query)
+        served.answers.put(query, encoded)
+    return 200, encoded, served
+
+
+class ServiceApp(FastAPI):
+    """The FastAPI application, with ``GET /v1/predict`` answered before its routing.
+
+    Routing a request through FastAPI (middleware, route matching, the endpoint's dependency
+    solving, the response object) costs about a fifth of a computed answer; the hot path sends
+    the same status, headers (``x-ratheal-model``, ``content-length``, ``content-type``, in
+    the order Starlette's ``Response`` gives them) and body as the route. If it fails for any
+    other reason than bad input, nothing has been sent yet and the route answers the request,
+    with its error handling and log line. ``hot_path = False`` routes every request.
+    """
+
+    holder: ModelHolder
+    hot_path: bool = True
+
+    async def __call__(self, scope: _Message, receive: Callable[[], Awaitable[_Message]],
+                       send: _Send) -> None:
+        if (self.hot_path and scope["type"] == "http" and scope["path"] == PREDICT_PATH
+                and scope["method"] == "GET"):
+            try:
+                status, body, served = _query_answer(self.holder,
+                                                     scope["query_string"].decode("latin-1"))
+                headers = [(MODEL_HEADER.lower().encode("latin-1"), served.label.encode("latin-1")),
+                           (b"content-length", str(len(body)).encode("latin-1")),
+                           (b"content-type", _JSON.encode("latin-1"))]
+            except Exception:  # noqa: BLE001 - the route answers it, with its error handling
+                pass
+            else:
+                await send({"type": "http.response.start", "status": status, "headers": headers})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await super().__call__(scope, receive, send)
+
+
+def create_app(holder: ModelHolder) -> ServiceApp:
     """The application answering with ``holder``'s model."""
-    app = FastAPI(title="ratheal", summary="Callus stiffness Kc(t) of rat femur osteotomies "
+    app = ServiceApp(title="ratheal", summary="Callus stiffness Kc(t) of rat femur osteotomies "
                   "from the Gaussian-process surrogate", docs_url=None, redoc_url=None,
                   openapi_url=None)  # served below, with the model header
-    app.state.holder = holder
+    app.state.holder = app.holder = holder
     started = time.monotonic()
 
     def _served(request: Request) -> Served:
@@ -161,16 +219,13 @@ def create_app(holder: ModelHolder) -> FastAPI:
         served = holder.current()
         return _json(model_answer(served), served)
 
-    @app.get("/v1/predict", summary="Kc(t) of one scenario (as `ratheal predict --format json`)",
+    @app.get(PREDICT_PATH, summary="Kc(t) of one scenario (as `ratheal predict --format json`)",
              openapi_extra={"parameters": _PARAM_DOCS})
     async def predict_get(request: Request) -> Response:
-        served = _served(request)
-        query = query_from_params(request.query_params.multi_items())
-        encoded = served.answers.get(query)
-        if encoded is None:
-            encoded = _encode(single_answer(served, query))
-            served.answers.put(query, encoded)
-        return Response(encoded, media_type=_JSON, headers={MODEL_HEADER: served.label})
+        status, encoded, served = _query_answer(holder, request.scope["query_string"].decode(
+            "latin-1"))
+        return Response(encoded, status_code=status, media_type=_JSON,
+                        headers={MODEL_HEADER: served.label})
 
     @app.get("/v1/predict.csv", summary="The curve of one scenario as CSV",
              openapi_extra={"parameters": _PARAM_DOCS})
@@ -182,7 +237,7 @@ def create_app(holder: ModelHolder) -> FastAPI:
                         headers={MODEL_HEADER: served.label,
                                  "Content-Disposition": f'attachment; filename="{name}.csv"'})
 
-    @app.post("/v1/predict", summary="Kc(t) of many scenarios, one answer per scenario",
+    @app.post(PREDICT_PATH, summary="Kc(t) of many scenarios, one answer per scenario",
               openapi_extra=_BATCH_DOC)
     async def predict_post(request: Request) -> Response:
         served = _served(request)
@@ -212,7 +267,7 @@ def create_app(holder: ModelHolder) -> FastAPI:
     return app
 
 
-def app_from_environment() -> FastAPI:
+def app_from_environment() -> ServiceApp:
     """The application of one worker process, configured by :data:`ENV_MODEL` and
     :data:`ENV_MODEL_DIR` (``ratheal serve --workers N`` sets them)."""
     from ratheal.surrogate.model_store import ModelStore
