@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ratheal.cli.serve_cmd import default_workers
+
 PATH = "/v1/predict?bodyweight={:.4f}&kax={:.4f}&gap={:.4f}"
 
 
@@ -225,7 +227,8 @@ def main() -> None:
         "rps_repeated": med(rps_rep), "rps_distinct": med(rps_dis),
         "post_scenarios": n_answers, "post_s": med(posts), "post_bytes": len(answer),
         "inprocess_batch_predict_s": floor_batch_s,
-        "repeats": args.repeats, "clients": args.clients, "workers": args.workers or 1,
+        "repeats": args.repeats, "clients": args.clients,
+        "workers": args.workers if args.workers is not None else default_workers(),
         "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
     }
     if args.json:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import ipaddress
+import os
 from typing import Annotated
 
 import typer
@@ -15,10 +16,29 @@ import typer
 from ratheal.cli.app import app
 from ratheal.cli.options import ModelDirOpt
 
-__all__ = ["serve_command", "is_loopback", "WEB_STACK"]
+__all__ = ["serve_command", "is_loopback", "default_workers", "WEB_STACK", "MAX_DEFAULT_WORKERS"]
 
 #: Modules of the ``serve`` extra.
 WEB_STACK = ("fastapi", "uvicorn", "orjson")
+#: Most worker processes started without ``--workers``. A computed answer takes one core for
+#: about a millisecond and a worker answers one request at a time, so a second worker doubles
+#: what a 2-core workstation answers; more than two would leave no core to the clients and the
+#: nightly retrain on such a machine (docs/SERVE.md §8).
+MAX_DEFAULT_WORKERS = 2
+
+
+def default_workers(cpus: int | None = None) -> int:
+    """Workers without ``--workers``: one per core, at most :data:`MAX_DEFAULT_WORKERS`.
+
+    Parameters
+    ----------
+    cpus : int, optional
+        Cores to count with (default: the cores this process may run on).
+    """
+    if cpus is None:
+        affinity = getattr(os, "sched_getaffinity", None)
+        cpus = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return max(1, min(MAX_DEFAULT_WORKERS, cpus))
 
 
 def is_loopback(host: str) -> bool:
@@ -55,9 +75,11 @@ def serve_command(
     ] = None,
     model_dir: ModelDirOpt = None,
     workers: Annotated[
-        int, typer.Option("--workers", help="Worker processes (each holds the model and "
-                                            "follows the store by itself).")
-    ] = 1,
+        int | None,
+        typer.Option("--workers", show_default=False,
+                     help="Worker processes, each holding the model and following the store "
+                          f"by itself (default: one per core, at most {MAX_DEFAULT_WORKERS})."),
+    ] = None,
     access_log: Annotated[
         bool, typer.Option("--access-log", help="Log every request (slower).")
     ] = False,
@@ -71,13 +93,13 @@ def serve_command(
 
     Example: ratheal serve --port 8000, then open http://127.0.0.1:8000/
     """
-    import os
-
     from ratheal.cli.output import note, warn
     from ratheal.fe_core.errors import InputError
 
     if not 0 <= port <= 65535:
         raise InputError(f"--port must be 0–65535, got {port}")
+    if workers is None:
+        workers = default_workers()
     if workers < 1:
         raise InputError(f"--workers must be ≥ 1, got {workers}")
     _require_web_stack()

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 pytest.importorskip("uvicorn")
 
 from ratheal.cli.app import load_commands  # noqa: E402
-from ratheal.cli.serve_cmd import is_loopback  # noqa: E402
+from ratheal.cli.serve_cmd import default_workers, is_loopback  # noqa: E402
 
 
 def test_loading_the_commands_does_not_import_the_web_stack():
@@ -58,7 +58,7 @@ def run_serve(*args):
 
 
 def test_serve_runs_uvicorn_on_loopback_without_warning(fake_uvicorn):
-    result = run_serve("--port", "8123")
+    result = run_serve("--port", "8123", "--workers", "1")
     assert result.exit_code == 0, result.output
     (app, options), = fake_uvicorn
     assert options["host"] == "127.0.0.1" and options["port"] == 8123
@@ -83,6 +83,29 @@ def test_several_workers_get_the_factory_and_the_settings(fake_uvicorn, monkeypa
     assert app == "ratheal.cli.serve.app:app_from_environment" and options["factory"] is True
     assert options["workers"] == 2
     assert os.environ[ENV_MODEL] == "shipped"  # what the worker processes read
+
+
+@pytest.mark.parametrize(("cpus", "workers"), [(1, 1), (2, 2), (3, 2), (64, 2), (0, 1)])
+def test_default_workers_are_one_per_core_at_most_two(cpus, workers):
+    assert default_workers(cpus) == workers
+
+
+@pytest.mark.parametrize("cpus", [1, 2, 4])
+def test_serve_without_workers_starts_the_default(fake_uvicorn, monkeypatch, cpus):
+    from ratheal.cli.serve.app import ENV_MODEL
+
+    monkeypatch.setenv(ENV_MODEL, "")
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
+    result = run_serve("--model", "shipped")
+    assert result.exit_code == 0, result.output
+    (app, options), = fake_uvicorn
+    expected = min(cpus, 2)
+    assert f"with {expected} worker{'s' if expected > 1 else ''}" in result.output
+    if expected == 1:
+        assert app.state.holder.current().label == "shipped" and "workers" not in options
+    else:
+        assert app == "ratheal.cli.serve.app:app_from_environment"
+        assert options["workers"] == expected
 
 
 @pytest.mark.parametrize(("args", "message"), [
