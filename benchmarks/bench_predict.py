@@ -90,7 +90,7 @@ def _process_seconds(cmd: list[str], repeat: int, env: dict[str, str]) -> float:
 
 
 def _training_table(data: str | None) -> tuple[Any, str]:
-    from ratheal.surrogate.table import (
+    from ratheal.surrogate.training.table import (
         DEFAULT_TRAINING_TABLE,
         default_training_tables,
         source_name,
@@ -146,8 +146,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import joblib
 
     from ratheal.surrogate import load_model, predict, save_model
-    from ratheal.surrogate.estimator import GPSurrogate
-    from ratheal.surrogate.training import train_surrogate
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
 
     table, source = _training_table(opts.data)
     print(f"data: {source}")
@@ -166,8 +166,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         joblib.dump(est, Path(tmp) / "sklearn_gps.joblib")
         baseline_args = [str(Path(tmp) / "sklearn_gps.joblib")]
         if model.curve is not None:
-            from ratheal.surrogate.curve_estimator import CurveGP
-            from ratheal.surrogate.table import curve_table
+            from ratheal.surrogate.training.curve_estimator import CurveGP
+            from ratheal.surrogate.training.table import curve_table
 
             data = curve_table(table, require_fit=True)
             curve_est = CurveGP(n_components=model.curve.n_components).fit(

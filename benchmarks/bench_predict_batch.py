@@ -34,7 +34,7 @@ MODEL = str(REPO / "surrogate" / "models" / "surrogate")
 
 def timings(out_path: str, repeats: int | str, single: int | str, model: str) -> None:
     """Median seconds of ``predict()`` per batch size, written to ``out_path`` as JSON."""
-    from ratheal.surrogate.prediction import predict
+    from ratheal.surrogate.query.prediction import predict
 
     repeats, single = int(repeats), int(single)
     predict(400.0, 50.0, 1.0, model=model)  # load and warm up

@@ -149,9 +149,9 @@ def baselines(model_arg: str | None, batch: np.ndarray, paths_n: int, repeats: i
     """In-process floors: one-scenario predict()+JSON (ms, p50) and the 10k predict() (s)."""
     import orjson
 
-    from ratheal.surrogate.artifact import load_model
-    from ratheal.surrogate.model_store import ModelStore
-    from ratheal.surrogate.prediction import predict
+    from ratheal.surrogate.operations.model_store import ModelStore
+    from ratheal.surrogate.query.artifact import load_model
+    from ratheal.surrogate.query.prediction import predict
 
     model = load_model(model_arg if model_arg else ModelStore.default().current().stem)
     singles = []

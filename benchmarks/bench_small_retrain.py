@@ -44,9 +44,9 @@ def retrain_seconds(folder: Path) -> float:
     from typer.testing import CliRunner
 
     import ratheal.cli.app as app_module
-    from ratheal.surrogate.artifact import save_model
-    from ratheal.surrogate.estimator import GPSurrogate
-    from ratheal.surrogate.training import train_surrogate
+    from ratheal.surrogate.query.artifact import save_model
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
 
     app_module.load_commands()
     train = make_table(grid_inputs(2, 2, 2), seed=8)

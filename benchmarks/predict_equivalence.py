@@ -1,7 +1,7 @@
 """Check that ``predict()`` of this tree gives the same answers as ``predict()`` of a git revision.
 
 Runs the same scenarios through both (the revision from a temporary ``git worktree``, imported in
-a subprocess) and compares every output of :class:`~ratheal.surrogate.prediction.Prediction`:
+a subprocess) and compares every output of :class:`~ratheal.surrogate.query.prediction.Prediction`:
 curves, band, a/b/t0 and their SDs, t_heal and its interval, flags and warnings. Numbers must
 agree within ``--rtol`` relatively (NaN where the other has NaN); the largest relative
 difference per field is printed. Exit status 1 if any field differs.
@@ -50,7 +50,7 @@ def scenarios(n: int, seed: int = 7) -> np.ndarray:
 
 def dump(out_path: str, n: int | str, model: str) -> None:
     """Run every case with the ``ratheal`` on ``sys.path`` and save the outputs to ``out_path``."""
-    from ratheal.surrogate.prediction import predict
+    from ratheal.surrogate.query.prediction import predict
 
     x = scenarios(int(n))
     arrays: dict[str, np.ndarray] = {}

@@ -4,8 +4,8 @@ The paper: gap ± 0.1 mm, fixator offset ± 0.5 mm and bodyweight ± 25 g (SDs) 
 deviations of up to 14% for the rigid group and up to 20% for the flexible group and a maximum
 range of the callus stiffness of up to 57% (rigid) and up to 77% (flexible) of the intact bone
 stiffness" [Wehner et al. 2014, PLoS One 9:e115695, Discussion]. This script runs
-``ratheal.surrogate.sensitivity.sensitivity`` at the calibration scenarios — 400 g, 1 mm gap,
-Kax 102 N/mm (rigid) and 30 N/mm (flexible) [Kax: paper, Methods; 400 g and 1 mm: the project's
+``ratheal.surrogate.analysis.sensitivity.sensitivity`` at the calibration scenarios — 400 g, 1 mm
+gap, Kax 102 N/mm (rigid) and 30 N/mm (flexible) [Kax: paper, Methods; 400 g and 1 mm: the project's
 calibration scenario, docs/CALIBRATION.md §1] — with the paper's input SDs and prints both.
 
 It needs a trained surrogate: the shipped one (default) or ``--model PATH``. Without one it
@@ -38,7 +38,7 @@ SCENARIOS = (("rigid", 400.0, 102.0, 1.0), ("flexible", 400.0, 30.0, 1.0))
 
 def _model(args: argparse.Namespace) -> Any:
     from ratheal.fe_core.errors import RathealError
-    from ratheal.surrogate.prediction import resolve_model
+    from ratheal.surrogate.query.prediction import resolve_model
 
     if args.synthetic:
         sys.path.insert(0, str(REPO / "tests"))
@@ -61,7 +61,7 @@ def _model(args: argparse.Namespace) -> Any:
 
 def sensitivity_rows(model: Any, samples: int, seed: int) -> list[dict[str, Any]]:
     """One row per calibration scenario: our SDs and ranges beside the paper's."""
-    from ratheal.surrogate.sensitivity import (
+    from ratheal.surrogate.analysis.sensitivity import (
         PAPER_KC_RANGE_LIMITS,
         PAPER_KC_SD_LIMITS,
         sensitivity,
@@ -94,7 +94,7 @@ def fe_offset_check(resolution: str, sd_offset: float = 0.5) -> list[dict[str, A
     from ratheal.fe_core.healing_loop import HealingModel
     from ratheal.fe_core.scenario import Scenario
     from ratheal.fe_core.settings import MeshSettings, ModelSettings
-    from ratheal.surrogate.sensitivity import OffsetKaxMap
+    from ratheal.surrogate.analysis.sensitivity import OffsetKaxMap
 
     settings = ModelSettings(mesh=MeshSettings(resolution))
     out = []
@@ -161,7 +161,7 @@ def main() -> None:
     print("(the range max − min grows with the number of samples; the paper's sample count is "
           "not stated)")
     if args.json is not None:
-        from ratheal.surrogate.prediction import json_ready
+        from ratheal.surrogate.query.prediction import json_ready
 
         args.json.write_text(json.dumps(json_ready(report), indent=1) + "\n")
 

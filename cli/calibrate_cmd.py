@@ -208,7 +208,7 @@ def _search(target_set: Any, designs: int, bounds: dict, seed: int | None,
         return run_calibration(target_set, len(chosen), bounds, chosen_seed, designs=chosen,
                                **options)
     if rounds:
-        from ratheal.surrogate.calibration_search import run_guided_calibration
+        from ratheal.surrogate.operations.calibration_search import run_guided_calibration
 
         return run_guided_calibration(target_set, designs, bounds, rounds, per_round,
                                       seed=chosen_seed, acquisition=acquisition, **options)

@@ -66,7 +66,11 @@ def compare_command(
     Example: ratheal compare --studies examples/studies.csv --plot fig5.png
     """
     from ratheal.fe_core.errors import InputError
-    from ratheal.surrogate.compare import PAPER_SCATTER_PERCENT, compare_studies, read_studies
+    from ratheal.surrogate.analysis.compare import (
+        PAPER_SCATTER_PERCENT,
+        compare_studies,
+        read_studies,
+    )
 
     if studies is None:
         raise InputError("--studies is required")
@@ -87,6 +91,6 @@ def compare_command(
     else:
         emit_text(comparison_lines(result))
     if plot is not None:
-        from ratheal.surrogate.analysis_plots import plot_comparison
+        from ratheal.surrogate.analysis.plots import plot_comparison
 
         note(f"wrote {plot_comparison(result, plot)}")

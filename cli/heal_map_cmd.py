@@ -56,7 +56,7 @@ def heal_map_command(
 
     Example: ratheal heal-map --gaps 1,2 --plot fig6.png
     """
-    from ratheal.surrogate.heal_map import heal_map
+    from ratheal.surrogate.analysis.heal_map import heal_map
 
     gap_list = parse_positive_list("--gaps", gaps)
     check_output_path("--plot", plot, PLOT_SUFFIXES)
@@ -73,6 +73,6 @@ def heal_map_command(
     else:
         emit_text(heal_map_lines(result))
     if plot is not None:
-        from ratheal.surrogate.analysis_plots import plot_heal_map
+        from ratheal.surrogate.analysis.plots import plot_heal_map
 
         note(f"wrote {plot_heal_map(result, plot)}")

@@ -104,13 +104,13 @@ def load_surrogate(model: Path | None, model_dir: Path | None) -> tuple[Any, dic
     ``--model PATH`` (source ``file``), else the current model of the store ``--model-dir``
     (source ``store``), else the shipped model (source ``shipped``).
     """
-    from ratheal.surrogate.artifact import load_model
+    from ratheal.surrogate.query.artifact import load_model
 
     if model is not None:
         if model_dir is not None:
             raise InputError("give --model or --model-dir, not both")
         return load_model(model), {"id": None, "source": "file"}
-    from ratheal.surrogate.model_store import ModelStore
+    from ratheal.surrogate.operations.model_store import ModelStore
 
     ref = ModelStore(model_dir).current()
     return load_model(ref.stem), {"id": ref.id, "source": ref.source}

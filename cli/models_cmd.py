@@ -38,7 +38,7 @@ models_app = typer.Typer(
 app.add_typer(models_app, name="models")
 
 def _store(model_dir: Path | None):
-    from ratheal.surrogate.model_store import ModelStore
+    from ratheal.surrogate.operations.model_store import ModelStore
 
     return ModelStore(model_dir)
 
@@ -60,7 +60,7 @@ def _validation_summary(meta: dict[str, Any]) -> dict[str, Any] | None:
 
 def model_rows(store) -> list[dict[str, Any]]:
     """One dict per model of the store (oldest first), then the shipped model if installed."""
-    from ratheal.surrogate.model_store import SHIPPED_ID, shipped_ref
+    from ratheal.surrogate.operations.model_store import SHIPPED_ID, shipped_ref
 
     pointer = store.read_pointer()
     current = pointer["model"] if pointer else (SHIPPED_ID if shipped_ref() else None)
@@ -303,7 +303,7 @@ def rollback(
     Example: ratheal models rollback            # back to the previous model
     """
     from ratheal.fe_core.errors import InputError
-    from ratheal.surrogate.model_store import utc_now
+    from ratheal.surrogate.operations.model_store import utc_now
 
     store = _store(model_dir)
     with store.lock("models rollback"):
@@ -341,7 +341,7 @@ def add_model(
 
     Example: ratheal train --out /tmp/m && ratheal models add /tmp/m --activate
     """
-    from ratheal.surrogate.model_store import utc_now
+    from ratheal.surrogate.operations.model_store import utc_now
 
     store = _store(model_dir)
     with store.lock("models add"):

@@ -36,7 +36,7 @@ Backend = Literal["loky", "dask"]
 Thresholds = Literal["rat", "paper-rat", "sheep", "rat-graded"]
 #: Linear solvers of the FE model (``NumericsSettings.linear_solver``).
 Solver = Literal["auto", "pardiso", "superlu"]
-#: GP kernels of the surrogate (``ratheal.surrogate.estimator.KERNELS``).
+#: GP kernels of the surrogate (``ratheal.surrogate.training.estimator.KERNELS``).
 Kernel = Literal["matern12", "matern32", "matern52", "rbf"]
 #: ``--kernel``: a kernel, or ``auto`` (each kernel fitted, the best kept).
 KernelChoice = Literal["auto", "matern12", "matern32", "matern52", "rbf"]

@@ -39,8 +39,8 @@ def _verify(prediction: Any, model: Any) -> dict[str, Any]:
 
     from ratheal.fe_core import healing_loop
     from ratheal.fe_core.scenario import Scenario
-    from ratheal.surrogate.fidelity import curve_fidelity
-    from ratheal.surrogate.prediction import default_settings_hash, training_settings_hashes
+    from ratheal.surrogate.query.prediction import default_settings_hash, training_settings_hashes
+    from ratheal.surrogate.training.fidelity import curve_fidelity
     from ratheal.training_data.fitting import fit_sigmoid
 
     used, mine = training_settings_hashes(model), default_settings_hash()
@@ -197,7 +197,7 @@ def predict_command(
     g = required_positive("--gap", gap)
     day_list = parse_days(days) if days is not None else None
 
-    from ratheal.surrogate.prediction import predict
+    from ratheal.surrogate.query.prediction import predict
 
     surrogate, origin = load_surrogate(model, model_dir)
     prediction = predict(bw, k, g, day_list, model=surrogate)

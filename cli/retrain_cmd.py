@@ -128,8 +128,8 @@ def retrain_command(
 
     Example: ratheal retrain --budget-minutes 360 --jobs 2
     """
-    from ratheal.surrogate.model_store import ModelStore
-    from ratheal.surrogate.retrain import RetrainOptions, retrain
+    from ratheal.surrogate.operations.model_store import ModelStore
+    from ratheal.surrogate.operations.retrain import RetrainOptions, retrain
 
     if jobs is None:
         from joblib import cpu_count

@@ -109,7 +109,7 @@ def sensitivity_command(
     Example: ratheal sensitivity --bodyweight 400 --kax 102 --gap 1 --plot rigid.png
     """
     from ratheal.fe_core.errors import InputError
-    from ratheal.surrogate.sensitivity import PAPER_INPUT_SDS, sensitivity
+    from ratheal.surrogate.analysis.sensitivity import PAPER_INPUT_SDS, sensitivity
 
     bw = required_positive("--bodyweight", bodyweight)
     k = required_positive("--kax", kax)
@@ -135,6 +135,6 @@ def sensitivity_command(
     else:
         emit_text(sensitivity_lines(result, day_list is not None))
     if plot is not None:
-        from ratheal.surrogate.analysis_plots import plot_sensitivity
+        from ratheal.surrogate.analysis.plots import plot_sensitivity
 
         note(f"wrote {plot_sensitivity(result, plot)}")

@@ -107,7 +107,7 @@ def serve_command(
 
     from ratheal.cli.serve.app import ENV_MODEL, ENV_MODEL_DIR, create_app
     from ratheal.cli.serve.holder import ModelHolder, configure_logging
-    from ratheal.surrogate.model_store import ModelStore
+    from ratheal.surrogate.operations.model_store import ModelStore
 
     configure_logging()
     store = ModelStore(model_dir) if model_dir is not None else None

@@ -109,9 +109,9 @@ def train_command(
     Example: ratheal train --data train.parquet --validation validation.parquet --out /tmp/m
     """
     from ratheal.fe_core.errors import InputError
-    from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS
-    from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE, default_training_tables
-    from ratheal.surrogate.training import train
+    from ratheal.surrogate.query.curve_basis import DEFAULT_CURVE_COMPONENTS
+    from ratheal.surrogate.training.table import DEFAULT_VALIDATION_TABLE, default_training_tables
+    from ratheal.surrogate.training.train import train
 
     kernels = [k for k in choice_values(KernelChoice) if k != "auto"] if kernel == "auto" \
         else [kernel]
@@ -127,7 +127,7 @@ def train_command(
         list(data) if data else default_training_tables(), out, validation=validation,
         kernels=kernels, n_restarts_optimizer=restarts, random_state=seed,
         curve_components=components)
-    from ratheal.surrogate.training_report import training_report
+    from ratheal.surrogate.training.report import training_report
 
     report = training_report(model.metadata, npz_path, json_path, model.curve is not None)
     for name, warning in report.fit_warnings:

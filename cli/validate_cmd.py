@@ -74,10 +74,10 @@ def validate_command(
     Example: ratheal validate --data validation.parquet --format json --check
     """
     from ratheal.fe_core.errors import InputError, RathealError
-    from ratheal.surrogate.artifact import store_validation
-    from ratheal.surrogate.fidelity import validate
-    from ratheal.surrogate.prediction import json_ready
-    from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE
+    from ratheal.surrogate.query.artifact import store_validation
+    from ratheal.surrogate.query.prediction import json_ready
+    from ratheal.surrogate.training.fidelity import validate
+    from ratheal.surrogate.training.table import DEFAULT_VALIDATION_TABLE
 
     surrogate, origin = load_surrogate(model, model_dir)
     if store and origin["source"] == "store":

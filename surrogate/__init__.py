@@ -5,25 +5,34 @@ Query side (imported here; needs only numpy and json): :func:`predict`, :class:`
 
 Training side (imported on first use, since it pulls in scikit-learn, SciPy and pandas):
 :class:`GPSurrogate`, :func:`train`, :func:`train_surrogate`, :func:`validate`,
-:func:`load_table`, :func:`curve_table`.
+:func:`load_table`, :func:`curve_table`; operations: :class:`ModelStore`.
 
-Modules: ``transforms`` (input features, output transforms), ``sigmoid_batch`` (the curves'
-sigmoid fits; the sigmoid itself is ``ratheal.fe_core.curves``), ``gp_numpy`` (exported
-GP + numpy predictor), ``band`` (band, calibration, t_heal interval), ``model``
-(:class:`SurrogateModel`), ``artifact`` (files), ``prediction``, ``fidelity`` (validation
-metrics), ``estimator`` (scikit-learn), ``table`` (training tables), ``training``,
-``model_store`` (retrained models, the ``current`` pointer, history: :class:`ModelStore`),
-``active`` (active learning), ``retrain`` (the nightly job:
-``ratheal.surrogate.retrain.retrain``).
-See ``docs/SURROGATE.md`` and ``docs/CLI.md`` (retraining and the model store).
+Subpackages, one per job:
+
+- ``query`` — answering a query from a model file, numpy only: ``transforms`` (input features,
+  output transforms), ``gp_numpy`` (exported GP + numpy predictor), ``curve_basis``,
+  ``sigmoid_batch`` (the curves' sigmoid fits; the sigmoid itself is ``ratheal.fe_core.curves``),
+  ``band`` (band, calibration, t_heal interval), ``model`` (:class:`SurrogateModel`),
+  ``artifact`` (files), ``prediction`` (:func:`predict`), ``blas_threads``;
+- ``training`` — building a model from the training tables (scikit-learn): ``table``,
+  ``estimator``, ``curve_estimator``, ``train``, ``fidelity`` (validation metrics),
+  ``report``;
+- ``operations`` — keeping models current: ``model_store`` (retrained models, the ``current``
+  pointer, history), ``retrain`` (the nightly job), ``active`` (active learning),
+  ``calibration_search`` (the GP-guided search of FE calibration settings);
+- ``analysis`` — the paper's analyses on top of :func:`predict`: ``sensitivity``, ``heal_map``,
+  ``compare``, ``plots``.
+
+The shipped model files are in ``models/``. See ``docs/SURROGATE.md`` and ``docs/CLI.md``
+(retraining and the model store).
 """
 
 from __future__ import annotations
 
 from ratheal.fe_core.lazy import lazy_exports
-from ratheal.surrogate.artifact import FORMAT_VERSION, load_model, save_model
-from ratheal.surrogate.model import SurrogateModel
-from ratheal.surrogate.prediction import Prediction, predict
+from ratheal.surrogate.query.artifact import FORMAT_VERSION, load_model, save_model
+from ratheal.surrogate.query.model import SurrogateModel
+from ratheal.surrogate.query.prediction import Prediction, predict
 
 __all__ = [
     "predict",
@@ -42,13 +51,13 @@ __all__ = [
 ]
 
 _LAZY = {
-    "GPSurrogate": "ratheal.surrogate.estimator",
-    "train": "ratheal.surrogate.training",
-    "train_surrogate": "ratheal.surrogate.training",
-    "validate": "ratheal.surrogate.fidelity",
-    "load_table": "ratheal.surrogate.table",
-    "curve_table": "ratheal.surrogate.table",
-    "ModelStore": "ratheal.surrogate.model_store",
+    "GPSurrogate": "ratheal.surrogate.training.estimator",
+    "train": "ratheal.surrogate.training.train",
+    "train_surrogate": "ratheal.surrogate.training.train",
+    "validate": "ratheal.surrogate.training.fidelity",
+    "load_table": "ratheal.surrogate.training.table",
+    "curve_table": "ratheal.surrogate.training.table",
+    "ModelStore": "ratheal.surrogate.operations.model_store",
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _LAZY, __all__)

@@ -18,7 +18,7 @@ from scipy.optimize import curve_fit
 
 from ratheal.fe_core.curves import sigmoid, time_to_heal
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate.transforms import ifm_mm
+from ratheal.surrogate.query.transforms import ifm_mm
 
 __all__ = [
     "truth", "grid_inputs", "lhs_inputs", "make_table", "synthetic_tables", "trained_synthetic",
@@ -174,8 +174,8 @@ def synthetic_tables() -> tuple[pd.DataFrame, pd.DataFrame]:
 @functools.cache
 def trained_synthetic():
     """(model, fitted estimator) trained on :func:`synthetic_tables`, validated on its LHS."""
-    from ratheal.surrogate.estimator import GPSurrogate
-    from ratheal.surrogate.training import train_surrogate
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
 
     train, validation = synthetic_tables()
     return train_surrogate(train, validation=validation, return_estimator=True,

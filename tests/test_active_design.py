@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 import ratheal.cli.app as app_module
 from ratheal.fe_core.errors import InputError
 from ratheal.surrogate import load_model
-from ratheal.surrogate.table import curve_table, load_table
+from ratheal.surrogate.training.table import curve_table, load_table
 from ratheal.training_data.designs import read_design_csv, write_active_design
 
 app_module.load_commands()  # registers `ratheal train`

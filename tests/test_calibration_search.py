@@ -14,7 +14,7 @@ from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.result import REGIONS, HealingResult
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings
-from ratheal.surrogate.calibration_search import propose_designs
+from ratheal.surrogate.operations.calibration_search import propose_designs
 from ratheal.training_data.calibration import (
     check_ranges,
     design_settings,

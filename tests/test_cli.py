@@ -28,10 +28,10 @@ from surrogate_synth import grid_inputs, lhs_inputs, make_table
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
-from ratheal.surrogate import artifact
-from ratheal.surrogate.artifact import save_model
-from ratheal.surrogate.estimator import GPSurrogate
-from ratheal.surrogate.training import train_surrogate
+from ratheal.surrogate.query import artifact
+from ratheal.surrogate.query.artifact import save_model
+from ratheal.surrogate.training.estimator import GPSurrogate
+from ratheal.surrogate.training.train import train_surrogate
 from ratheal.training_data.designs import training_grid, write_design_csv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -422,7 +422,7 @@ def test_choice_options_list_the_librarys_choices_and_reject_others():
     from ratheal.fe_core.mesh import RESOLUTIONS
     from ratheal.fe_core.settings import THRESHOLD_PRESETS
     from ratheal.fe_core.solver import make_solver
-    from ratheal.surrogate.estimator import KERNELS
+    from ratheal.surrogate.training.estimator import KERNELS
     from ratheal.training_data.runner import BACKENDS
 
     values = options.choice_values

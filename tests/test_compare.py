@@ -18,8 +18,8 @@ from typer.testing import CliRunner
 import ratheal.cli.app as app_module
 from ratheal.fe_core.errors import InputError
 from ratheal.surrogate import save_model
-from ratheal.surrogate.compare import StudyResult, compare_studies, read_studies, verdict
-from ratheal.surrogate.heal_map import heal_map
+from ratheal.surrogate.analysis.compare import StudyResult, compare_studies, read_studies, verdict
+from ratheal.surrogate.analysis.heal_map import heal_map
 
 app_module.load_commands()
 runner = CliRunner()

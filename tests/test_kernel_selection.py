@@ -7,9 +7,9 @@ import functools
 import pytest
 from surrogate_synth import grid_inputs, lhs_inputs, make_table
 
-from ratheal.surrogate.estimator import GPSurrogate
-from ratheal.surrogate.retrain import _curve_params
-from ratheal.surrogate.training import train_surrogate
+from ratheal.surrogate.operations.retrain import _curve_params
+from ratheal.surrogate.training.estimator import GPSurrogate
+from ratheal.surrogate.training.train import train_surrogate
 
 KERNELS = ["matern52", "matern12"]
 

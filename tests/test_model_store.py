@@ -12,18 +12,29 @@ from surrogate_synth import grid_inputs, lhs_inputs, make_table
 
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate import artifact
-from ratheal.surrogate.active import MIN_DISTANCE, candidate_pool, kc_sd, select_runs, to_unit
-from ratheal.surrogate.artifact import load_model, save_model
-from ratheal.surrogate.estimator import GPSurrogate
-from ratheal.surrogate.model_store import (
+from ratheal.surrogate.operations.active import (
+    MIN_DISTANCE,
+    candidate_pool,
+    kc_sd,
+    select_runs,
+    to_unit,
+)
+from ratheal.surrogate.operations.model_store import (
     SHIPPED_ID,
     ModelStore,
     StoreBusyError,
     default_root,
 )
-from ratheal.surrogate.retrain import DEFAULT_BUDGET_RUNS, Gates, evaluate_gates, plan_size
-from ratheal.surrogate.training import train_surrogate
+from ratheal.surrogate.operations.retrain import (
+    DEFAULT_BUDGET_RUNS,
+    Gates,
+    evaluate_gates,
+    plan_size,
+)
+from ratheal.surrogate.query import artifact
+from ratheal.surrogate.query.artifact import load_model, save_model
+from ratheal.surrogate.training.estimator import GPSurrogate
+from ratheal.surrogate.training.train import train_surrogate
 
 
 @pytest.fixture(scope="module")
@@ -156,7 +167,7 @@ def test_posterior_update_of_a_pick_is_exact(small_model):
     model = small_model[0]
     pool = candidate_pool(64, seed=5)
     gp = model.gps[0]
-    from ratheal.surrogate.transforms import feature_matrix, scale_features
+    from ratheal.surrogate.query.transforms import feature_matrix, scale_features
 
     x = scale_features(feature_matrix(pool, model.input_features), model.feature_bounds)
     v = gp.kernel(x) @ gp.l_inv.T

@@ -23,7 +23,7 @@ from ratheal.fe_core import healing_loop
 from ratheal.fe_core.healing_loop import simulate as real_simulate
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
-from ratheal.surrogate.artifact import DEFAULT_MODEL_STEM, load_model
+from ratheal.surrogate.query.artifact import DEFAULT_MODEL_STEM, load_model
 
 importlib.import_module("ratheal.cli.predict_cmd")
 #: Horizon of the verification run (days).

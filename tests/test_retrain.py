@@ -24,11 +24,11 @@ from surrogate_synth import grid_inputs, lhs_inputs, make_table
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
-from ratheal.surrogate import artifact
-from ratheal.surrogate.artifact import load_model, save_model
-from ratheal.surrogate.estimator import GPSurrogate
-from ratheal.surrogate.model_store import ModelStore, StoreBusyError
-from ratheal.surrogate.training import train_surrogate
+from ratheal.surrogate.operations.model_store import ModelStore, StoreBusyError
+from ratheal.surrogate.query import artifact
+from ratheal.surrogate.query.artifact import load_model, save_model
+from ratheal.surrogate.training.estimator import GPSurrogate
+from ratheal.surrogate.training.train import train_surrogate
 from ratheal.training_data.runs import RunStore
 from ratheal.training_data.simulators import DEFAULT_SIMULATOR
 
@@ -38,12 +38,12 @@ TESTS = Path(__file__).resolve().parent
 runner = CliRunner()
 
 #: The console entry point in a fresh process; RATHEAL_TEST_KILL_AT=<stage> makes the retrain
-#: SIGKILL itself when it reaches that stage (a hook of ratheal.surrogate.retrain).
+#: SIGKILL itself when it reaches that stage (a hook of ratheal.surrogate.operations.retrain).
 DRIVER = """
 import importlib.util, os, signal, sys
 stage = os.environ.get("RATHEAL_TEST_KILL_AT")
 if stage:
-    import ratheal.surrogate.retrain as retrain
+    import ratheal.surrogate.operations.retrain as retrain
     retrain.STAGE_HOOKS.append(
         lambda s: os.kill(os.getpid(), signal.SIGKILL) if s == stage else None)
 import ratheal.cli.app as app

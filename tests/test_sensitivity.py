@@ -16,7 +16,7 @@ from ratheal.fe_core.beams import axial_stiffness_curve, offset_for_axial_stiffn
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.settings import FixatorSettings
 from ratheal.surrogate import save_model
-from ratheal.surrogate.sensitivity import OffsetKaxMap, sensitivity
+from ratheal.surrogate.analysis.sensitivity import OffsetKaxMap, sensitivity
 
 app_module.load_commands()
 runner = CliRunner()

@@ -25,11 +25,11 @@ pytest.importorskip("uvicorn")
 
 from ratheal.cli.serve.holder import LOGGER_NAME, ModelHolder  # noqa: E402
 from ratheal.fe_core.errors import RathealError  # noqa: E402
-from ratheal.surrogate.artifact import load_model, model_paths  # noqa: E402
-from ratheal.surrogate.estimator import GPSurrogate  # noqa: E402
-from ratheal.surrogate.model_store import ModelStore, atomic_write_text  # noqa: E402
-from ratheal.surrogate.prediction import predict  # noqa: E402
-from ratheal.surrogate.training import train_surrogate  # noqa: E402
+from ratheal.surrogate.operations.model_store import ModelStore, atomic_write_text  # noqa: E402
+from ratheal.surrogate.query.artifact import load_model, model_paths  # noqa: E402
+from ratheal.surrogate.query.prediction import predict  # noqa: E402
+from ratheal.surrogate.training.estimator import GPSurrogate  # noqa: E402
+from ratheal.surrogate.training.train import train_surrogate  # noqa: E402
 
 N_VARIANTS = 5
 N_CLIENTS, REQUESTS_PER_CLIENT = 8, 250
@@ -109,7 +109,7 @@ def test_holder_follows_the_pointer_and_refuses_bad_models(tmp_path, synthetic_m
     with store.lock():
         store.switch(ids[0])
     assert holder.current().label == ids[0] and holder.swaps == 2
-    from ratheal.surrogate import artifact
+    from ratheal.surrogate.query import artifact
 
     assert len(artifact._cache) <= 1  # a long-running server does not keep every model loaded
 

@@ -21,9 +21,9 @@ import pytest
 from ratheal.fe_core.provenance import MODEL_VERSION
 from ratheal.fe_core.settings import ModelSettings, settings_hash
 from ratheal.surrogate import predict
-from ratheal.surrogate.artifact import DEFAULT_MODEL_STEM, load_model, model_paths
-from ratheal.surrogate.fidelity import validate
-from ratheal.surrogate.table import (
+from ratheal.surrogate.query.artifact import DEFAULT_MODEL_STEM, load_model, model_paths
+from ratheal.surrogate.training.fidelity import validate
+from ratheal.surrogate.training.table import (
     DEFAULT_VALIDATION_TABLE,
     curve_table,
     default_training_tables,

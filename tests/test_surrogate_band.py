@@ -7,7 +7,7 @@ import pytest
 from surrogate_synth import DAYS, lhs_inputs, make_table, synthetic_tables, trained_synthetic
 
 from ratheal.fe_core.curves import first_crossing, sigmoid, time_to_heal
-from ratheal.surrogate.band import (
+from ratheal.surrogate.query.band import (
     Z95,
     band_coverage,
     choose_inflation,
@@ -16,8 +16,8 @@ from ratheal.surrogate.band import (
     required_inflation,
     t_heal_interval,
 )
-from ratheal.surrogate.fidelity import TARGETS, check_targets, validate
-from ratheal.surrogate.table import curve_table
+from ratheal.surrogate.training.fidelity import TARGETS, check_targets, validate
+from ratheal.surrogate.training.table import curve_table
 
 
 def test_delta_method_sd_matches_monte_carlo_for_small_parameter_sds():

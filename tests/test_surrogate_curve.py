@@ -14,13 +14,13 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from surrogate_synth import DAYS, grid_inputs, lhs_inputs, make_table
 
 from ratheal.fe_core.curves import sigmoid
-from ratheal.surrogate.artifact import load_model, save_model
-from ratheal.surrogate.curve_estimator import CurveGP
-from ratheal.surrogate.estimator import GPSurrogate
-from ratheal.surrogate.prediction import predict
-from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
-from ratheal.surrogate.table import curve_table
-from ratheal.surrogate.training import train_surrogate
+from ratheal.surrogate.query.artifact import load_model, save_model
+from ratheal.surrogate.query.prediction import predict
+from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch, parameter_gain
+from ratheal.surrogate.training.curve_estimator import CurveGP
+from ratheal.surrogate.training.estimator import GPSurrogate
+from ratheal.surrogate.training.table import curve_table
+from ratheal.surrogate.training.train import train_surrogate
 from ratheal.training_data.fitting import fit_sigmoid, time_to_heal
 
 SKEW = {"skew_power": 15.0, "deviation_percent": 0.3}

@@ -12,10 +12,10 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Wh
 from sklearn.model_selection import cross_val_score
 from surrogate_synth import grid_inputs, lhs_inputs, make_table, trained_synthetic, truth
 
-from ratheal.surrogate.estimator import GPSurrogate, export_gpr
-from ratheal.surrogate.gp_numpy import NumpyGP, StackedGPs
-from ratheal.surrogate.table import curve_table
-from ratheal.surrogate.transforms import feature_bounds, feature_matrix, scale_features
+from ratheal.surrogate.query.gp_numpy import NumpyGP, StackedGPs
+from ratheal.surrogate.query.transforms import feature_bounds, feature_matrix, scale_features
+from ratheal.surrogate.training.estimator import GPSurrogate, export_gpr
+from ratheal.surrogate.training.table import curve_table
 
 QUERY = np.vstack([lhs_inputs(200, seed=11), [[250.0, 10.0, 0.5], [550.0, 119.0, 2.0],
                                               [700.0, 5.0, 3.0]]])  # incl. corners, outside

@@ -11,8 +11,8 @@ from surrogate_synth import lhs_inputs, trained_synthetic, truth
 
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.surrogate import FORMAT_VERSION, Prediction, load_model, predict, save_model
-from ratheal.surrogate.artifact import model_paths
-from ratheal.surrogate.prediction import stale_model_warning
+from ratheal.surrogate.query.artifact import model_paths
+from ratheal.surrogate.query.prediction import stale_model_warning
 
 #: Start of the notice that a model's training runs are not of the current FE defaults (the
 #: synthetic test models always get it: their runs carry the hash "synthetic-test").

@@ -237,7 +237,7 @@ def run_calibration(
     designs : sequence of mapping, keyword-only, optional
         The designs to run instead of the hypercube (``{name: value}`` for every variable of
         ``ranges``), e.g. a hypercube followed by emulator proposals
-        (:func:`ratheal.surrogate.calibration_search.run_guided_calibration`).
+        (:func:`ratheal.surrogate.operations.calibration_search.run_guided_calibration`).
     ranges : mapping, optional
         ``{name: (low, high)}`` in fractions; missing names take :data:`DEFAULT_RANGES`; a range
         with low == high fixes the threshold.

@@ -316,7 +316,7 @@ def load_table(
     """Read a training table (parquet) into pandas; list columns hold 1-D numpy arrays.
 
     The one reader of the tables: the dataset's loaders below and the surrogate's
-    :func:`ratheal.surrogate.table.load_table` use it.
+    :func:`ratheal.surrogate.training.table.load_table` use it.
 
     Parameters
     ----------

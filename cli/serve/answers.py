@@ -1,8 +1,8 @@
 """The service's answers: predictions of the served model as JSON-ready dicts and CSV text.
 
 A single scenario's answer is the document ``ratheal predict --format json`` prints
-(:meth:`~ratheal.surrogate.prediction.Prediction.to_dict` with the model's id and source). A
-batch is one vectorised :func:`~ratheal.surrogate.prediction.predict` call: what all scenarios
+(:meth:`~ratheal.surrogate.query.prediction.Prediction.to_dict` with the model's id and source). A
+batch is one vectorised :func:`~ratheal.surrogate.query.prediction.predict` call: what all scenarios
 share (days, model, fidelity, warnings) is given once, and ``answers`` holds one object per
 scenario, in order, with the per-scenario fields of the single answer.
 """
@@ -18,7 +18,7 @@ import orjson
 from ratheal.cli.predict_cmd import write_prediction_csv
 from ratheal.cli.serve.holder import Served
 from ratheal.cli.serve.validation import Batch, Query
-from ratheal.surrogate.prediction import Prediction, json_ready, predict
+from ratheal.surrogate.query.prediction import Prediction, json_ready, predict
 
 __all__ = ["SHARED_FIELDS", "SCENARIO_FIELDS", "predict_one", "single_answer", "encode_single",
            "encode_prediction", "batch_answer", "csv_answer", "model_answer"]

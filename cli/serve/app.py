@@ -270,7 +270,7 @@ def create_app(holder: ModelHolder) -> ServiceApp:
 def app_from_environment() -> ServiceApp:
     """The application of one worker process, configured by :data:`ENV_MODEL` and
     :data:`ENV_MODEL_DIR` (``ratheal serve --workers N`` sets them)."""
-    from ratheal.surrogate.model_store import ModelStore
+    from ratheal.surrogate.operations.model_store import ModelStore
 
     configure_logging()
     model_dir = os.environ.get(ENV_MODEL_DIR)

@@ -3,9 +3,9 @@
 Each request asks :meth:`ModelHolder.current` once and computes its whole answer with the
 :class:`Served` model it gets, so one answer is always computed by one model. Following the
 model store (the default), :meth:`~ModelHolder.current` costs one ``stat`` of the store's
-``current`` pointer file (:mod:`ratheal.surrogate.model_store`): when its identity, size or
-modification time changes, the pointer is read, the model it names is loaded in full
-(:func:`~ratheal.surrogate.artifact.load_model` checks the format version and the arrays'
+``current`` pointer file (:mod:`ratheal.surrogate.operations.model_store`): when its identity,
+size or modification time changes, the pointer is read, the model it names is loaded in full
+(:func:`~ratheal.surrogate.query.artifact.load_model` checks the format version and the arrays'
 hash) and asked for a probe prediction, and only then replaces the one serving (one reference
 assignment). A model that fails any of this is refused with a log line and the old one keeps
 answering; the refused pointer is not tried again until it changes. A model pinned by
@@ -27,9 +27,9 @@ import numpy as np
 from ratheal.cli.serve.cache import AnswerCache
 from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate.artifact import clear_cache, load_model, model_paths
-from ratheal.surrogate.model import SurrogateModel
-from ratheal.surrogate.model_store import ModelRef, ModelStore, utc_now
+from ratheal.surrogate.operations.model_store import ModelRef, ModelStore, utc_now
+from ratheal.surrogate.query.artifact import clear_cache, load_model, model_paths
+from ratheal.surrogate.query.model import SurrogateModel
 
 __all__ = ["Served", "ModelHolder", "probe_inputs", "check_model", "LOGGER_NAME",
            "configure_logging"]

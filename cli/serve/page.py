@@ -14,7 +14,7 @@ from urllib.parse import urlencode
 
 from ratheal.cli.serve.validation import PARAMETERS, UNITS
 from ratheal.fe_core.scenario import VALIDITY_RANGE
-from ratheal.surrogate.prediction import Prediction
+from ratheal.surrogate.query.prediction import Prediction
 
 __all__ = ["render_page", "svg_plot", "PLOT_WIDTH_PX", "PLOT_HEIGHT_PX", "DEFAULT_FORM"]
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from ratheal.cli.inputs import parse_days, required_positive
 from ratheal.fe_core.errors import InputError
-from ratheal.surrogate.prediction import check_days
+from ratheal.surrogate.query.prediction import check_days
 
 __all__ = [
     "BadRequest", "Query", "Batch", "PARAMETERS", "MAX_SCENARIOS", "MAX_BODY_BYTES",

@@ -8,12 +8,12 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing, time_to_heal
-from ratheal.surrogate.band import Z95, kc_band, natural_params, t_heal_interval
-from ratheal.surrogate.blas_threads import limited_blas_threads
-from ratheal.surrogate.curve_basis import CurveBasis
-from ratheal.surrogate.gp_numpy import NumpyGP
-from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch, parameter_gain
-from ratheal.surrogate.transforms import OUTPUT_NAMES, feature_matrix, scale_features
+from ratheal.surrogate.query.band import Z95, kc_band, natural_params, t_heal_interval
+from ratheal.surrogate.query.blas_threads import limited_blas_threads
+from ratheal.surrogate.query.curve_basis import CurveBasis
+from ratheal.surrogate.query.gp_numpy import NumpyGP
+from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch, parameter_gain
+from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
 __all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR"]
 
@@ -32,7 +32,7 @@ class SurrogateModel:
     gps : tuple of NumpyGP
         One GP per transformed output (a, b, t0).
     input_features : tuple of str
-        Feature names (:data:`~ratheal.surrogate.transforms.FEATURES`).
+        Feature names (:data:`~ratheal.surrogate.query.transforms.FEATURES`).
     feature_bounds : ndarray, shape (3, 2)
         Scaling of the features to [0, 1].
     output_transforms : tuple of str

@@ -19,7 +19,7 @@ N(m_j, s_j²) the curve variance is Σ_j s_j² V_j(t)², and the band is
 
 with r the RMS truncation error of the training curves (what k components leave out) and c
 calibrated on closed-form leave-one-out predictions, as for the sigmoid band
-(:mod:`ratheal.surrogate.band`). The paper's parameters (a, b, t0), their SDs and t_heal are
+(:mod:`ratheal.surrogate.query.band`). The paper's parameters (a, b, t0), their SDs and t_heal are
 then those of the sigmoid fitted to the predicted curve (:mod:`.sigmoid_batch`), the definition
 of the training data; the GPs of (a, b, t0) answer only when the curve model is not kept.
 
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ratheal.surrogate.gp_numpy import NumpyGP, StackedGPs
+from ratheal.surrogate.query.gp_numpy import NumpyGP, StackedGPs
 
 __all__ = ["CurveBasis", "DEFAULT_CURVE_COMPONENTS"]
 

@@ -35,7 +35,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ratheal.fe_core.curves import sigmoid
-from ratheal.surrogate.transforms import inverse_derivative, inverse_output
+from ratheal.surrogate.query.transforms import inverse_derivative, inverse_output
 
 __all__ = [
     "Z95",

@@ -24,8 +24,8 @@ from ratheal.fe_core.curves import (
 )
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.provenance import code_revision, installed_versions
-from ratheal.surrogate.artifact import FORMAT_VERSION, save_model
-from ratheal.surrogate.band import (
+from ratheal.surrogate.query.artifact import FORMAT_VERSION, save_model
+from ratheal.surrogate.query.band import (
     Z95,
     choose_inflation,
     fit_residual_sd,
@@ -35,12 +35,12 @@ from ratheal.surrogate.band import (
     required_inflation,
     t_heal_interval,
 )
-from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
-from ratheal.surrogate.fidelity import curve_fidelity, loo_metrics, summarize, validate
-from ratheal.surrogate.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
-from ratheal.surrogate.sigmoid_batch import fit_sigmoid_batch
-from ratheal.surrogate.table import CurveTable, curve_table
-from ratheal.surrogate.transforms import OUTPUT_NAMES
+from ratheal.surrogate.query.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
+from ratheal.surrogate.query.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
+from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch
+from ratheal.surrogate.query.transforms import OUTPUT_NAMES
+from ratheal.surrogate.training.fidelity import curve_fidelity, loo_metrics, summarize, validate
+from ratheal.surrogate.training.table import CurveTable, curve_table
 
 __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE",
            "CURVE_COMPONENTS"]
@@ -85,7 +85,7 @@ def _fit_curve_model(
     data: CurveTable, days: np.ndarray, est: Any, n_components: int, target_coverage: float
 ) -> tuple[CurveBasis, tuple[np.ndarray, np.ndarray, np.ndarray], dict[str, Any]]:
     """Fit and calibrate the curve model; return it, its LOO band and its metadata."""
-    from ratheal.surrogate.curve_estimator import CurveGP
+    from ratheal.surrogate.training.curve_estimator import CurveGP
 
     params = {k: v for k, v in est.get_params().items() if k in CurveGP().get_params()}
     fe = np.stack(data.kc)
@@ -178,14 +178,14 @@ def train_surrogate(
         ``"loo"``: keep the curve model only when it wins on leave-one-out (above);
         ``"always"``: keep it whenever it is fitted.
     kernels : sequence of str, optional
-        Kernel candidates (names of :data:`~ratheal.surrogate.estimator.KERNELS`). With two or
-        more, a whole model is fitted with each and the one with the lowest leave-one-out
+        Kernel candidates (names of :data:`~ratheal.surrogate.training.estimator.KERNELS`). With two
+        or more, a whole model is fitted with each and the one with the lowest leave-one-out
         median max curve error (of the model that answers queries) is kept — decided on
         held-out LOO curves of the training set, never on the validation design; the
         candidates' LOO figures are recorded under ``kernel_selection``. Default: the
         estimator's own kernel only.
     return_estimator : bool
-        Also return the fitted :class:`~ratheal.surrogate.estimator.GPSurrogate`.
+        Also return the fitted :class:`~ratheal.surrogate.training.estimator.GPSurrogate`.
 
     Returns
     -------
@@ -194,7 +194,7 @@ def train_surrogate(
     """
     from sklearn.base import clone
 
-    from ratheal.surrogate.estimator import KERNELS, GPSurrogate
+    from ratheal.surrogate.training.estimator import KERNELS, GPSurrogate
 
     if curve_selection not in ("loo", "always"):
         raise ValueError(f"curve_selection must be 'loo' or 'always', got {curve_selection!r}")
@@ -375,10 +375,10 @@ def train(
 ) -> tuple[SurrogateModel, tuple[Path, Path]]:
     """Train on ``data``, write ``out`` (.npz + .json; default: the shipped model's place).
 
-    ``settings`` are :class:`~ratheal.surrogate.estimator.GPSurrogate` parameters (the curve
-    model uses the same kernel settings); ``kernels`` as in :func:`train_surrogate`.
+    ``settings`` are :class:`~ratheal.surrogate.training.estimator.GPSurrogate` parameters (the
+    curve model uses the same kernel settings); ``kernels`` as in :func:`train_surrogate`.
     """
-    from ratheal.surrogate.estimator import GPSurrogate
+    from ratheal.surrogate.training.estimator import GPSurrogate
 
     model = train_surrogate(data, validation=validation, estimator=GPSurrogate(**settings),
                             curve_components=curve_components, kernels=kernels)

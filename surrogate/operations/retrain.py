@@ -37,7 +37,7 @@ from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.files import atomic_write_text, json_ready
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
-from ratheal.surrogate.model_store import ModelRef, ModelStore, utc_now
+from ratheal.surrogate.operations.model_store import ModelRef, ModelStore, utc_now
 
 __all__ = [
     "DEFAULT_BUDGET_RUNS",
@@ -211,7 +211,7 @@ class RetrainOptions:
         Seed of the candidate pool (default: derived from the current model's id).
     restarts : int, optional
         Optimiser restarts per GP (default: the current model's setting).
-    pool_size, min_distance : see :func:`~ratheal.surrogate.active.select_runs`.
+    pool_size, min_distance : see :func:`~ratheal.surrogate.operations.active.select_runs`.
     gates : Gates
     progress : bool
         Show the runner's progress bar.
@@ -360,7 +360,7 @@ def _stage(name: str, progress: Callable[[str], None] | None, message: str | Non
 
 
 def _estimator_params(current: Any, restarts: int | None) -> dict[str, Any]:
-    from ratheal.surrogate.estimator import GPSurrogate
+    from ratheal.surrogate.training.estimator import GPSurrogate
 
     allowed = GPSurrogate().get_params()
     params: dict[str, Any] = {}
@@ -401,7 +401,7 @@ def retrain(
     ----------
     options : RetrainOptions, optional
     store : ModelStore, optional
-        Default: the store at :func:`~ratheal.surrogate.model_store.default_root`.
+        Default: the store at :func:`~ratheal.surrogate.operations.model_store.default_root`.
     progress : callable, optional
         Receives one human-readable line per step (the CLI prints them on stderr).
 
@@ -429,7 +429,7 @@ def retrain(
 
 def _validation_table(options: RetrainOptions) -> tuple[Path, Any]:
     """The held-out validation table's path and its usable runs (a CurveTable)."""
-    from ratheal.surrogate.table import DEFAULT_VALIDATION_TABLE, curve_table, load_table
+    from ratheal.surrogate.training.table import DEFAULT_VALIDATION_TABLE, curve_table, load_table
 
     validation_path = Path(options.validation) if options.validation is not None \
         else DEFAULT_VALIDATION_TABLE
@@ -447,7 +447,11 @@ def _validation_table(options: RetrainOptions) -> tuple[Path, Any]:
 def _base_table(options: RetrainOptions, s_hash: str,
                 warn: Callable[[str], None]) -> tuple[list[Path] | None, Any]:
     """The base training tables (paths, or None for none) and their rows (a DataFrame)."""
-    from ratheal.surrogate.table import DEFAULT_TRAINING_TABLE, default_training_tables, load_table
+    from ratheal.surrogate.training.table import (
+        DEFAULT_TRAINING_TABLE,
+        default_training_tables,
+        load_table,
+    )
 
     if options.data is not None:
         base_path: list[Path] | None = ([Path(options.data)]
@@ -474,7 +478,7 @@ def _base_table(options: RetrainOptions, s_hash: str,
 def _training_summary(data: Any, records: dict[str, dict[str, Any]],
                       base_path: list[Path] | None, validation_path: Path) -> dict[str, Any]:
     """What the retrain trained on, for the report."""
-    from ratheal.surrogate.table import source_name
+    from ratheal.surrogate.training.table import source_name
 
     training = {k: v for k, v in data.summary().items() if k != "provenance"}
     training["store_runs"] = sum(1 for r in records.values() if r["status"] == "done")
@@ -492,7 +496,7 @@ def _plan_counts(store: ModelStore, plan: dict[str, Any]) -> tuple[int, int, int
 
 def _retrain_locked(options: RetrainOptions, store: ModelStore,
                     progress: Callable[[str], None] | None) -> RetrainReport:
-    from ratheal.surrogate.artifact import load_model
+    from ratheal.surrogate.query.artifact import load_model
     from ratheal.training_data.simulators import DEFAULT_SIMULATOR, simulator_name
 
     t_start = time.perf_counter()
@@ -561,8 +565,8 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         return finish(None, [], False, "kept the current model: the training data did not "
                       "change since it was trained", current_id)
 
-    from ratheal.surrogate.estimator import GPSurrogate
-    from ratheal.surrogate.training import train_surrogate
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
 
     if len(data) < 5:
         raise RathealError(f"only {len(data)} usable training runs (base table + model store): "
@@ -609,7 +613,7 @@ def _publish(store: ModelStore, candidate: Any, validation: dict[str, Any], prom
 
 
 def _validate(model: Any, validation: Any) -> dict[str, Any]:
-    from ratheal.surrogate.fidelity import validate
+    from ratheal.surrogate.training.fidelity import validate
 
     return validate(model, validation)
 
@@ -623,7 +627,7 @@ def _plan_message(plan: dict[str, Any], resumed: bool) -> str:
 def _plan(store, options, current, current_ref: ModelRef | None, base_frame, validation,
           s_hash: str, sim: str, progress) -> tuple[dict[str, Any], bool]:
     """The newest unfinished plan of these settings, or a new one."""
-    from ratheal.surrogate.active import MIN_DISTANCE, POOL_SIZE, select_runs
+    from ratheal.surrogate.operations.active import MIN_DISTANCE, POOL_SIZE, select_runs
     from ratheal.training_data.designs import Design
     from ratheal.training_data.runner import design_keys
 
@@ -729,7 +733,7 @@ def _training_table(base_frame, records: dict[str, dict[str, Any]], validation,
     """Base table + the store's runs, without duplicates and without validation runs."""
     import pandas as pd
 
-    from ratheal.surrogate.table import curve_table, source_name
+    from ratheal.surrogate.training.table import curve_table, source_name
     from ratheal.training_data.store import build_table
 
     frames = []

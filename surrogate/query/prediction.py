@@ -13,9 +13,9 @@ from ratheal.fe_core.errors import InputError, require_positive
 from ratheal.fe_core.files import json_ready
 from ratheal.fe_core.provenance import MODEL_VERSION
 from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario, inside_validity_range, range_problem
-from ratheal.surrogate.artifact import load_model
-from ratheal.surrogate.model import SurrogateModel
-from ratheal.surrogate.transforms import INPUT_NAMES, ifm_mm
+from ratheal.surrogate.query.artifact import load_model
+from ratheal.surrogate.query.model import SurrogateModel
+from ratheal.surrogate.query.transforms import INPUT_NAMES, ifm_mm
 
 __all__ = [
     "Prediction", "predict", "resolve_model", "check_days", "json_ready", "MAX_WARNINGS_LISTED",
@@ -178,7 +178,7 @@ def resolve_model(model: SurrogateModel | str | os.PathLike | None) -> Surrogate
     """A :class:`SurrogateModel` as given, or loaded from a path.
 
     None: the current model of the model store (``$RATHEAL_HOME``, see
-    :mod:`ratheal.surrogate.model_store`), else the shipped model.
+    :mod:`ratheal.surrogate.operations.model_store`), else the shipped model.
     """
     return _resolve(model)[0]
 
@@ -188,7 +188,7 @@ def _resolve(model: SurrogateModel | str | os.PathLike | None) -> tuple[Surrogat
     if isinstance(model, SurrogateModel):
         return model, {"id": None, "source": "object"}
     if model is None:
-        from ratheal.surrogate.model_store import ModelStore
+        from ratheal.surrogate.operations.model_store import ModelStore
 
         ref = ModelStore.default().current()
         return load_model(ref.stem), {"id": ref.id, "source": ref.source}

@@ -7,8 +7,8 @@ up to 57% (rigid) and up to 77% (flexible) of the intact bone stiffness" [paper:
 2014, PLoS One 9:e115695, Discussion; S1 Fig.]. :func:`sensitivity` repeats that study through
 the surrogate: normal samples of bodyweight, gap and pin offset around the nominal scenario, the
 offset samples mapped to Kax samples through the fixator's beam-theory Kax(offset) curve
-(:class:`OffsetKaxMap`), one vectorised :func:`~ratheal.surrogate.prediction.predict` call, and
-per-day statistics of the predicted Kc (the surrogate's mean curve of each sample).
+(:class:`OffsetKaxMap`), one vectorised :func:`~ratheal.surrogate.query.prediction.predict` call,
+and per-day statistics of the predicted Kc (the surrogate's mean curve of each sample).
 
 The spread reported is that of the *model's* answer to scattered inputs; the surrogate's own
 95 % band (its uncertainty about the FE model) is reported beside it for the nominal scenario,
@@ -205,7 +205,7 @@ class SensitivityResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (arrays as lists, NaN as None)."""
-        from ratheal.surrogate.prediction import json_ready
+        from ratheal.surrogate.query.prediction import json_ready
 
         return {f.name: json_ready(getattr(self, f.name)) for f in fields(self)}
 
@@ -326,7 +326,7 @@ def sensitivity(
     InputError
         For invalid inputs, or a Kax the fixator cannot reach.
     """
-    from ratheal.surrogate.prediction import check_days, predict, resolve_model
+    from ratheal.surrogate.query.prediction import check_days, predict, resolve_model
 
     bw, kax, gap = (require_positive(name, value) for name, value in
                     (("bodyweight", bodyweight_g), ("kax", kax_n_per_mm), ("gap", gap_mm)))

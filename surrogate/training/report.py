@@ -1,8 +1,8 @@
 """What a training produced, as a typed record: :func:`training_report` of a trained model.
 
-Read from the model's metadata (the ``.json`` file of :func:`~ratheal.surrogate.training.train`),
-so that ``ratheal train`` and other callers format fields, not nested dictionaries. Imports no
-scikit-learn.
+Read from the model's metadata (the ``.json`` file of
+:func:`~ratheal.surrogate.training.train.train`), so that ``ratheal train`` and other callers format
+fields, not nested dictionaries. Imports no scikit-learn.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """A fitted Gaussian process as plain arrays, and its pure-numpy predictor.
 
-The training side (:mod:`ratheal.surrogate.estimator`) fits scikit-learn
+The training side (:mod:`ratheal.surrogate.training.estimator`) fits scikit-learn
 ``GaussianProcessRegressor`` models with the kernel ``C · k(ℓ) + White(σ²)`` where ``k`` is an
 anisotropic Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel, and exports each one to a
 :class:`NumpyGP`. Answering a query then needs only numpy and reproduces scikit-learn's

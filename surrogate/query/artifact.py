@@ -21,10 +21,10 @@ import numpy as np
 
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.files import atomic_write_bytes, atomic_write_text, json_ready
-from ratheal.surrogate.curve_basis import CurveBasis
-from ratheal.surrogate.gp_numpy import NumpyGP
-from ratheal.surrogate.model import SurrogateModel
-from ratheal.surrogate.transforms import FEATURES, OUTPUT_NAMES, OUTPUT_TRANSFORMS
+from ratheal.surrogate.query.curve_basis import CurveBasis
+from ratheal.surrogate.query.gp_numpy import NumpyGP
+from ratheal.surrogate.query.model import SurrogateModel
+from ratheal.surrogate.query.transforms import FEATURES, OUTPUT_NAMES, OUTPUT_TRANSFORMS
 
 __all__ = [
     "FORMAT_NAME",
@@ -41,8 +41,8 @@ __all__ = [
 FORMAT_NAME = "ratheal-surrogate"
 #: Bump when a change makes older files unreadable or their meaning different.
 FORMAT_VERSION = 2
-#: Folder of the shipped model.
-MODELS_DIR = Path(__file__).resolve().parent / "models"
+#: Folder of the shipped model (``surrogate/models/``).
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Stem of the shipped model: ``surrogate.npz`` + ``surrogate.json``.
 DEFAULT_MODEL_STEM = MODELS_DIR / "surrogate"
 
@@ -105,7 +105,7 @@ def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> 
 
 
 def store_validation(path: str | os.PathLike | None, result: dict[str, Any]) -> Path:
-    """Store a :func:`~ratheal.surrogate.fidelity.validate` result in a model's ``.json``.
+    """Store a :func:`~ratheal.surrogate.training.fidelity.validate` result in a model's ``.json``.
 
     The model is loaded first (so a corrupt or incompatible file is reported as such); only the
     ``.json`` file is rewritten, the ``.npz`` and its recorded hash stay as they are.

@@ -1,7 +1,7 @@
 """The scikit-learn estimator of the surrogate: one Gaussian process per sigmoid parameter.
 
 Training only — this module imports scikit-learn and SciPy; the query path never imports it
-(the fitted GPs are exported to :class:`~ratheal.surrogate.gp_numpy.NumpyGP`).
+(the fitted GPs are exported to :class:`~ratheal.surrogate.query.gp_numpy.NumpyGP`).
 
 Why one GP per output: a, b and t0 vary with the inputs on different scales (the plateau a with
 the fixation stiffness, the delay t0 with the gap and IFM), so each gets its own anisotropic
@@ -24,8 +24,8 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
 from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 
-from ratheal.surrogate.gp_numpy import NumpyGP
-from ratheal.surrogate.transforms import (
+from ratheal.surrogate.query.gp_numpy import NumpyGP
+from ratheal.surrogate.query.transforms import (
     DEFAULT_FEATURES,
     DEFAULT_OUTPUT_TRANSFORMS,
     OUTPUT_NAMES,
@@ -47,7 +47,7 @@ KERNELS = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5, "rbf": math.inf}
 @dataclass(eq=False, repr=False, kw_only=True)
 class _GPSettingsMixin:
     """The GP settings that :class:`GPSurrogate` and
-    :class:`~ratheal.surrogate.curve_estimator.CurveGP` share, and the kernel and feature
+    :class:`~ratheal.surrogate.training.curve_estimator.CurveGP` share, and the kernel and feature
     scaling made from them.
 
     The estimators are keyword-only dataclasses over these fields (``eq`` and ``repr`` left to
@@ -78,8 +78,8 @@ class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     """Gaussian-process regression of the sigmoid parameters (a, b, t0) on a scenario.
 
     ``X`` has the columns (bodyweight_g, kax_n_per_mm, gap_mm); ``Y`` has the columns
-    (a, b, t0). Inputs become scaled features (:mod:`ratheal.surrogate.transforms`), outputs are
-    transformed, and each transformed output gets its own ``GaussianProcessRegressor`` with the
+    (a, b, t0). Inputs become scaled features (:mod:`ratheal.surrogate.query.transforms`), outputs
+    are transformed, and each transformed output gets its own ``GaussianProcessRegressor`` with the
     kernel ``ConstantKernel · Matérn/RBF(anisotropic) + WhiteKernel``, ``normalize_y=True`` and
     ``n_restarts_optimizer`` restarts of the marginal-likelihood optimiser.
 
@@ -92,7 +92,7 @@ class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     random_state : int
         Seed of those restarts.
     input_features : tuple of str
-        Feature names (see :data:`~ratheal.surrogate.transforms.FEATURES`).
+        Feature names (see :data:`~ratheal.surrogate.query.transforms.FEATURES`).
     output_transforms : tuple of str
         Transforms of (a, b, t0): ``"identity"`` or ``"log"``.
     length_scale_bounds, constant_value_bounds, noise_level_bounds : tuple of float

@@ -5,7 +5,7 @@ stiffness (Kax) of the external fixator at a fracture gap size of 1 mm (left) an
 [paper: Wehner et al. 2014, PLoS One 9:e115695]. :func:`heal_map` evaluates the surrogate on two
 grids per gap: a coarse one for the table (the levels of :data:`TABLE_BODYWEIGHTS_G` and
 :data:`TABLE_KAX_N_PER_MM`) and a fine one for the contour plot
-(:func:`~ratheal.surrogate.analysis_plots.plot_heal_map`), both inside the validity range
+(:func:`~ratheal.surrogate.analysis.plots.plot_heal_map`), both inside the validity range
 (BW 250–550 g, Kax 10–119 N/mm [paper]). ``ratheal grid report`` draws the same map from stored
 FE runs instead.
 """
@@ -47,7 +47,7 @@ class HealPanel:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
-        from ratheal.surrogate.prediction import json_ready
+        from ratheal.surrogate.query.prediction import json_ready
 
         return json_ready({"gap_mm": self.gap_mm, "bodyweights_g": self.bodyweights_g,
                            "kax_n_per_mm": self.kax_n_per_mm, "t_heal_days": self.t_heal,
@@ -67,7 +67,7 @@ class HealMap:
 
 
 def _panel(surrogate: Any, gap: float, bws: np.ndarray, kaxs: np.ndarray) -> HealPanel:
-    from ratheal.surrogate.prediction import predict
+    from ratheal.surrogate.query.prediction import predict
 
     bb, kk = np.meshgrid(bws, kaxs, indexing="ij")
     pred = predict(bb.ravel(), kk.ravel(), np.full(bb.size, gap), [0.0], model=surrogate)
@@ -101,7 +101,7 @@ def heal_map(
     -------
     HealMap
     """
-    from ratheal.surrogate.prediction import resolve_model
+    from ratheal.surrogate.query.prediction import resolve_model
 
     gaps = [require_positive("gap", g) for g in gaps_mm]
     if not gaps:

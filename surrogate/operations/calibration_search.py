@@ -3,7 +3,8 @@
 The paper screened 600 Latin-hypercube designs [paper: Wehner et al. 2014, Methods]. With a
 3D FE run of minutes per scenario, ratheal screens fewer designs and then lets a Gaussian
 process of the score over the calibration variables (the surrogate's own kernel,
-:func:`~ratheal.surrogate.estimator.make_kernel`) choose where to run next, a few rounds of:
+:func:`~ratheal.surrogate.training.estimator.make_kernel`) choose where to run next, a few rounds
+of:
 
 1. fit the GP to the scores of every design run so far (variables scaled to [0, 1]);
 2. evaluate the acquisition on a Latin hypercube of candidates: the expected improvement
@@ -53,7 +54,7 @@ def _fit(x: np.ndarray, y: np.ndarray, seed: int, kernel: Any = None):
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
 
-    from ratheal.surrogate.estimator import make_kernel
+    from ratheal.surrogate.training.estimator import make_kernel
 
     if kernel is None:
         gp = GaussianProcessRegressor(
@@ -118,7 +119,7 @@ def propose_designs(
     """
     from scipy.stats import qmc
 
-    from ratheal.surrogate.estimator import loo_gp
+    from ratheal.surrogate.training.estimator import loo_gp
 
     if acquisition not in ACQUISITIONS:
         raise InputError(f"acquisition must be one of {', '.join(ACQUISITIONS)}")

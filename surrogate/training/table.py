@@ -18,7 +18,7 @@ import numpy as np
 
 from ratheal.fe_core.curves import time_to_heal
 from ratheal.fe_core.errors import RathealError
-from ratheal.surrogate.transforms import INPUT_NAMES, OUTPUT_NAMES
+from ratheal.surrogate.query.transforms import INPUT_NAMES, OUTPUT_NAMES
 from ratheal.training_data.store import load_table as read_table
 from ratheal.training_data.store import shipped_table_path
 

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ratheal.surrogate.band import band_coverage
-from ratheal.surrogate.transforms import OUTPUT_NAMES, inverse_output
+from ratheal.surrogate.query.band import band_coverage
+from ratheal.surrogate.query.transforms import OUTPUT_NAMES, inverse_output
 
 __all__ = [
     "TARGETS",
@@ -138,7 +138,7 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
     Parameters
     ----------
     model : SurrogateModel or path
-        The surrogate (a path is loaded with :func:`~ratheal.surrogate.artifact.load_model`).
+        The surrogate (a path is loaded with :func:`~ratheal.surrogate.query.artifact.load_model`).
     table : path, DataFrame or CurveTable
         Validation table (same columns as the training table); only rows with status "done"
         and a finite FE curve are used.
@@ -150,8 +150,8 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
         ``targets``, ``scenarios`` (per-scenario records with their inputs and run keys), and
         ``table`` (source, hash, counts).
     """
-    from ratheal.surrogate.prediction import resolve_model
-    from ratheal.surrogate.table import curve_table
+    from ratheal.surrogate.query.prediction import resolve_model
+    from ratheal.surrogate.training.table import curve_table
 
     surrogate = resolve_model(model)
     data = curve_table(table, require_fit=False)

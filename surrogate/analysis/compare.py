@@ -233,7 +233,7 @@ def compare_studies(
     scatter_percent : float
         Half-width added to the model band for the verdict (default ±14 % [paper, Fig. 5]).
     """
-    from ratheal.surrogate.prediction import predict, resolve_model
+    from ratheal.surrogate.query.prediction import predict, resolve_model
 
     if not studies:
         raise InputError("no study rows")

@@ -19,9 +19,9 @@ import numpy as np
 from ratheal.fe_core.errors import InputError, RathealError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ratheal.surrogate.compare import ComparisonSet
-    from ratheal.surrogate.heal_map import HealMap
-    from ratheal.surrogate.sensitivity import SensitivityResult
+    from ratheal.surrogate.analysis.compare import ComparisonSet
+    from ratheal.surrogate.analysis.heal_map import HealMap
+    from ratheal.surrogate.analysis.sensitivity import SensitivityResult
 
 __all__ = ["PLOT_SUFFIXES", "check_plot_path", "plot_sensitivity", "plot_comparison",
            "plot_heal_map"]

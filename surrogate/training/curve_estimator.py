@@ -1,7 +1,7 @@
 """The scikit-learn estimator of the curve model: GPs of the principal components of Kc(t).
 
 Training only (imports scikit-learn and SciPy). The fitted model is exported to a
-:class:`~ratheal.surrogate.curve_basis.CurveBasis` (numpy arrays) for the query path; see that
+:class:`~ratheal.surrogate.query.curve_basis.CurveBasis` (numpy arrays) for the query path; see that
 module for the model and why it exists beside the GPs of (a, b, t0).
 """
 
@@ -14,17 +14,17 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 
-from ratheal.surrogate.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
-from ratheal.surrogate.estimator import (
+from ratheal.surrogate.query.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
+from ratheal.surrogate.query.transforms import (
+    check_features,
+    feature_bounds,
+)
+from ratheal.surrogate.training.estimator import (
     GPSurrogate,
     _GPSettingsMixin,
     export_gpr,
     fit_gp_columns,
     loo_gp,
-)
-from ratheal.surrogate.transforms import (
-    check_features,
-    feature_bounds,
 )
 
 __all__ = ["CurveGP", "DEFAULT_CURVE_COMPONENTS"]
@@ -37,7 +37,7 @@ class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     ``X`` has the columns (bodyweight_g, kax_n_per_mm, gap_mm); ``Y`` holds one curve per row,
     all on the same days. The curves are centred on their mean, the ``n_components`` leading
     right singular vectors are kept, and each score gets its own ``GaussianProcessRegressor``
-    with the kernel of :class:`~ratheal.surrogate.estimator.GPSurrogate` (same parameters).
+    with the kernel of :class:`~ratheal.surrogate.training.estimator.GPSurrogate` (same parameters).
 
     Parameters
     ----------
@@ -45,7 +45,7 @@ class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
         Principal components kept (≥ 1, at most min(n, T)).
     kernel, n_restarts_optimizer, random_state, input_features, length_scale_bounds,
     constant_value_bounds, noise_level_bounds, normalize_y
-        As for :class:`~ratheal.surrogate.estimator.GPSurrogate`.
+        As for :class:`~ratheal.surrogate.training.estimator.GPSurrogate`.
 
     Attributes
     ----------
@@ -120,9 +120,10 @@ class CurveGP(_GPSettingsMixin, RegressorMixin, BaseEstimator):
     def loo_curves(self) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form leave-one-out mean curves and their (uncalibrated) variance, (n, T) each.
 
-        The scores are left out one at a time (:func:`~ratheal.surrogate.estimator.loo_gp`);
-        the mean curve and components stay those of all training curves (a small optimism,
-        absorbed by calibrating on these predictions and checked on the validation design).
+        The scores are left out one at a time
+        (:func:`~ratheal.surrogate.training.estimator.loo_gp`); the mean curve and components stay
+        those of all training curves (a small optimism, absorbed by calibrating on these predictions
+        and checked on the validation design).
         """
         check_is_fitted(self, "gps_")
         results = [loo_gp(gp) for gp in self.gps_]

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from ratheal.fe_core.scenario import VALIDITY_RANGE, Scenario
-from ratheal.surrogate.band import kc_band, natural_params
-from ratheal.surrogate.model import SurrogateModel
-from ratheal.surrogate.transforms import INPUT_NAMES, feature_matrix, scale_features
+from ratheal.surrogate.query.band import kc_band, natural_params
+from ratheal.surrogate.query.model import SurrogateModel
+from ratheal.surrogate.query.transforms import INPUT_NAMES, feature_matrix, scale_features
 
 __all__ = [
     "POOL_SIZE",

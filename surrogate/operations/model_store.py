@@ -20,7 +20,7 @@ leaves the current model untouched. When the store has no current model, the shi
 
 This module imports only the standard library (the query path reads the pointer through it);
 :meth:`ModelStore.publish` and :meth:`ModelStore.add` use numpy through
-:mod:`ratheal.surrogate.artifact`.
+:mod:`ratheal.surrogate.query.artifact`.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from ratheal.fe_core.errors import InputError, RathealError
 from ratheal.fe_core.files import atomic_write_text, fsync_dir
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ratheal.surrogate.model import SurrogateModel
+    from ratheal.surrogate.query.model import SurrogateModel
 
 __all__ = [
     "HOME_ENV_VAR",
@@ -130,7 +130,7 @@ def _model_files(stem: str | os.PathLike[str]) -> tuple[Path, str, str]:
 
 def shipped_ref() -> ModelRef | None:
     """The shipped model, if it is installed (both files present)."""
-    from ratheal.surrogate import artifact
+    from ratheal.surrogate.query import artifact
 
     stem, json_file, npz_file = _model_files(artifact.DEFAULT_MODEL_STEM)
     if os.path.isfile(json_file) and os.path.isfile(npz_file):
@@ -321,7 +321,7 @@ class ModelStore:
             What ``models rollback`` without an id goes back to from here; default: the model
             current until now (the shipped one if the store had none).
         """
-        from ratheal.surrogate.artifact import load_model
+        from ratheal.surrogate.query.artifact import load_model
 
         ref = self.ref(model_id)
         load_model(ref.stem)
@@ -349,7 +349,7 @@ class ModelStore:
         The files are written into ``models/.incoming-*``, flushed, and the folder renamed to
         its id: the model appears whole or not at all.
         """
-        from ratheal.surrogate.artifact import load_model, save_model
+        from ratheal.surrogate.query.artifact import load_model, save_model
 
         self.models_dir.mkdir(parents=True, exist_ok=True)
         incoming = self.models_dir / f".incoming-{uuid.uuid4().hex[:12]}"
@@ -373,7 +373,7 @@ class ModelStore:
 
     def add(self, stem: str | os.PathLike[str]) -> ModelRef:
         """Publish a copy of the model at ``stem`` (``.npz``/``.json``/stem) into the store."""
-        from ratheal.surrogate.artifact import load_model
+        from ratheal.surrogate.query.artifact import load_model
 
         model = load_model(stem)
         return self.publish(model)
