@@ -18,8 +18,8 @@ from ratheal.cli.serve import answers  # noqa: E402
 from ratheal.cli.serve.answers import encode_prediction  # noqa: E402
 from ratheal.cli.serve.app import create_app  # noqa: E402
 from ratheal.cli.serve.holder import LOGGER_NAME, ModelHolder  # noqa: E402
-from ratheal.surrogate.artifact import DEFAULT_MODEL_STEM, load_model  # noqa: E402
-from ratheal.surrogate.prediction import predict  # noqa: E402
+from ratheal.surrogate.query.artifact import DEFAULT_MODEL_STEM, load_model  # noqa: E402
+from ratheal.surrogate.query.prediction import predict  # noqa: E402
 
 QUERIES = [
     "bodyweight=400&kax=30&gap=1",

@@ -46,11 +46,11 @@ def encode_prediction(prediction: Prediction) -> bytes:
     """The JSON bytes of ``prediction.to_dict()``, written from the prediction itself.
 
     orjson writes the dataclass's fields in order, its numpy arrays and floats as the lists of
-    :meth:`~ratheal.surrogate.prediction.Prediction.to_dict` would be, and NaN and ±inf as
+    :meth:`~ratheal.surrogate.query.prediction.Prediction.to_dict` would be, and NaN and ±inf as
     null, so the bytes are those of ``orjson.dumps(prediction.to_dict())`` without building
     the nested dicts and lists first (about a tenth of a computed answer's time). Anything
     orjson does not write natively (e.g. a non-contiguous array) goes through
-    :func:`~ratheal.surrogate.prediction.json_ready`.
+    :func:`~ratheal.surrogate.query.prediction.json_ready`.
     """
     return orjson.dumps(prediction, default=json_ready, option=orjson.OPT_SERIALIZE_NUMPY)
 
