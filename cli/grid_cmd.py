@@ -14,6 +14,7 @@ from ratheal.cli.inputs import check_output_path, check_parallel, model_settings
 from ratheal.cli.options import (
     BackendOpt,
     FormatOpt,
+    ModelVersionOpt,
     QuietOpt,
     ResolutionOpt,
     RetryFailedOpt,
@@ -60,7 +61,8 @@ def _refuse_other_settings_in_package_store(store: Path | None, settings: Any,
     if settings_hash(settings) != settings_hash(ModelSettings()):
         raise InputError(
             "the package store holds the shipped tables of the default settings; runs with "
-            "another --resolution, --thresholds or --days need their own --store DIR"
+            "another --resolution, --model-version, --thresholds or --days need their own "
+            "--store DIR"
         )
 
 
@@ -94,7 +96,8 @@ def run(
     scheduler: SchedulerOpt = None,
     resolution: ResolutionOpt = "default",
     days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = "rat",
+    thresholds: ThresholdsOpt = None,
+    model_version: ModelVersionOpt = None,
     store: StoreOpt = None,
     retry_failed: RetryFailedOpt = False,
     quiet: QuietOpt = False,
@@ -119,7 +122,7 @@ def run(
     from ratheal.training_data.runner import run_design
 
     check_parallel(backend, scheduler, jobs)
-    settings = model_settings(resolution, days, thresholds)
+    settings = model_settings(resolution, days, thresholds, model_version)
     _refuse_other_settings_in_package_store(store, settings, simulator)
     summary = run_design(
         resolve_design(design), settings, store_dir=store,
@@ -168,7 +171,8 @@ def status(
     design: DesignOpt = "train",
     resolution: ResolutionOpt = "default",
     days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = "rat",
+    thresholds: ThresholdsOpt = None,
+    model_version: ModelVersionOpt = None,
     store: StoreOpt = None,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
@@ -180,8 +184,8 @@ def status(
     from ratheal.training_data.designs import resolve_design
     from ratheal.training_data.runner import grid_status
 
-    state = grid_status(resolve_design(design), model_settings(resolution, days, thresholds),
-                        store, _simulator(simulator))
+    settings = model_settings(resolution, days, thresholds, model_version)
+    state = grid_status(resolve_design(design), settings, store, _simulator(simulator))
     if output_format == "json":
         emit_json({
             "design": state.design, "total": state.total, "done": state.done,
@@ -218,7 +222,8 @@ def report(
         "--plot", help="Also save the time-to-heal heat map (.png, .pdf, .svg).")] = None,
     resolution: ResolutionOpt = "default",
     days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = "rat",
+    thresholds: ThresholdsOpt = None,
+    model_version: ModelVersionOpt = None,
     store: StoreOpt = None,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
@@ -238,8 +243,8 @@ def report(
 
     check_output_path("--plot", plot, PLOT_SUFFIXES)
     chosen = resolve_design(design)
-    frame = design_table(chosen, model_settings(resolution, days, thresholds), store,
-                         _simulator(simulator))
+    settings = model_settings(resolution, days, thresholds, model_version)
+    frame = design_table(chosen, settings, store, _simulator(simulator))
     if frame.empty:
         raise RathealError(f"no stored runs for design {chosen.name!r} at resolution "
                            f"{resolution!r}; run `ratheal grid run` first")

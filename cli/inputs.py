@@ -116,15 +116,19 @@ def load_surrogate(model: Path | None, model_dir: Path | None) -> tuple[Any, dic
     return load_model(ref.stem), {"id": ref.id, "source": ref.source}
 
 
-def model_settings(resolution: str, days: int | None, thresholds: str = "rat") -> Any:
-    """FE settings of new runs: the defaults with ``--resolution``, ``--days``, ``--thresholds``."""
+def model_settings(resolution: str, days: int | None, thresholds: str | None = None,
+                   model_version: str | None = None) -> Any:
+    """FE settings of new runs: the ``--model-version`` (default: the current one) with
+    ``--resolution``, ``--days`` and, if given, the rules of ``--thresholds``."""
     from ratheal.fe_core import settings as fe_settings
+    from ratheal.fe_core.model_versions import model_version_settings
 
-    changes: dict[str, object] = {"mesh": fe_settings.MeshSettings(resolution=resolution),
-                                  "rules": fe_settings.threshold_preset(thresholds)}
+    changes: dict[str, object] = {"mesh": fe_settings.MeshSettings(resolution=resolution)}
+    if thresholds is not None:
+        changes["rules"] = fe_settings.threshold_preset(thresholds)
     if at_least("--days", days, 1) is not None:
         changes["days"] = days
-    return fe_settings.ModelSettings().replace(**changes)
+    return model_version_settings(model_version).replace(**changes)
 
 
 def check_parallel(backend: str, scheduler: str | None, jobs: int | None) -> None:

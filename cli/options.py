@@ -22,7 +22,8 @@ __all__ = [
     "choice_values", "choice_error", "choice_option",
     "FormatOpt", "ModelOpt", "ModelDirOpt", "PlotOpt", "CurveDaysOpt", "BodyweightOpt",
     "KaxOpt", "GapOpt", "JobsOpt", "BackendOpt", "SchedulerOpt", "ResolutionOpt",
-    "SimDaysOpt", "ThresholdsOpt", "SolverOpt", "QuietOpt", "RetryFailedOpt", "SimulatorOpt",
+    "SimDaysOpt", "ThresholdsOpt", "ModelVersion", "ModelVersionOpt", "SolverOpt", "QuietOpt",
+    "RetryFailedOpt", "SimulatorOpt",
     "TrainingTablesOpt", "ValidationTableOpt",
 ]
 
@@ -34,6 +35,8 @@ Resolution = Literal["coarse", "default", "fine", "finer"]
 Backend = Literal["loky", "dask"]
 #: Tissue-rule presets (``ratheal.fe_core.settings.THRESHOLD_PRESETS``).
 Thresholds = Literal["rat", "paper-rat", "sheep", "rat-graded"]
+#: Named FE model versions (``ratheal.fe_core.model_versions.MODEL_VERSIONS``).
+ModelVersion = Literal["3"]
 #: Linear solvers of the FE model (``NumericsSettings.linear_solver``).
 Solver = Literal["auto", "pardiso", "superlu"]
 #: GP kernels of the surrogate (``ratheal.surrogate.training.estimator.KERNELS``).
@@ -126,11 +129,15 @@ ResolutionOpt = Annotated[Resolution, choice_option(
     "--resolution", Resolution, "Mesh resolution.", noun="resolution")]
 SimDaysOpt = Annotated[int | None, typer.Option(
     "--days", help="Simulated days (default: the model's 84).")]
-ThresholdsOpt = Annotated[Thresholds, choice_option(
+ThresholdsOpt = Annotated[Thresholds | None, choice_option(
     "--thresholds", Thresholds,
-    "Tissue-rule preset: rat (the calibrated defaults), paper-rat (the paper's "
-    "values), sheep or rat-graded (graded rates); run keys include it, so presets "
-    "never mix in a store.", noun="thresholds")]
+    "Tissue-rule preset instead of the model version's rules: rat (the calibrated "
+    "defaults), paper-rat (the paper's values), sheep or rat-graded (graded rates); run "
+    "keys include it, so presets never mix in a store.", noun="thresholds")]
+ModelVersionOpt = Annotated[ModelVersion | None, choice_option(
+    "--model-version", ModelVersion,
+    "FE model version (docs/MODEL.md §12); default: the current one. Run keys include "
+    "it, so versions never mix in a store.", noun="model version")]
 SolverOpt = Annotated[Solver, choice_option(
     "--solver", Solver, "Linear solver (auto: PARDISO where available, else SuperLU).",
     noun="solver")]

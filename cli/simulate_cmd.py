@@ -14,6 +14,7 @@ from ratheal.cli.app import app
 from ratheal.cli.inputs import PLOT_SUFFIXES, check_output_path
 from ratheal.cli.options import (
     FormatOpt,
+    ModelVersionOpt,
     PlotOpt,
     QuietOpt,
     ResolutionOpt,
@@ -88,12 +89,13 @@ def _non_negative(option: str, value: float, unit: str = "") -> float:
     return value
 
 
-def _rules(thresholds: str, stimulus_radius: float, rate_ramp_fraction: float | None,
-           progenitor_diffusion: float) -> Any:
-    """The tissue rules: the preset, with the options that change it."""
+def _rules(base: Any, thresholds: str | None, stimulus_radius: float,
+           rate_ramp_fraction: float | None, progenitor_diffusion: float) -> Any:
+    """The tissue rules: the model version's (``base``) or the ``--thresholds`` preset, with
+    the options that change them."""
     from ratheal.fe_core.settings import threshold_preset
 
-    rules = threshold_preset(thresholds)
+    rules = base if thresholds is None else threshold_preset(thresholds)
     changes: dict[str, float] = {}
     if _non_negative("--stimulus-radius", stimulus_radius, " mm") > 0:
         changes["stimulus_radius_mm"] = stimulus_radius
@@ -112,7 +114,8 @@ def simulate_command(
     days: Annotated[int, typer.Option(help="Simulated healing days (one FE iteration a day).")]
     = 84,
     resolution: ResolutionOpt = "default",
-    thresholds: ThresholdsOpt = "rat",
+    thresholds: ThresholdsOpt = None,
+    model_version: ModelVersionOpt = None,
     stimulus_radius: Annotated[float, typer.Option(
         help="Length scale of the tissue rules, mm: the rules see the stimuli "
              "averaged over this radius (0 = element-wise, the default; "
@@ -120,7 +123,7 @@ def simulate_command(
     rate_ramp_fraction: Annotated[float | None, typer.Option(
         help="Graded rates: formation falls to 0 at the window edges and resorption "
              "rises outside them over this fraction of each edge's scale (0 = "
-             "all-or-nothing rates; default: the --thresholds preset's value; "
+             "all-or-nothing rates; default: the rules' own value; "
              "docs/MODEL.md §7).")]= None,
     progenitor_diffusion: Annotated[float, typer.Option(
         help="Progenitor-cell diffusion from the cortex, mm²/day: formation is "
@@ -146,14 +149,17 @@ def simulate_command(
     """
     from ratheal.fe_core.errors import InputError
     from ratheal.fe_core.mesh import layout_for
+    from ratheal.fe_core.model_versions import model_version_settings
     from ratheal.fe_core.scenario import Scenario
-    from ratheal.fe_core.settings import MeshSettings, ModelSettings, NumericsSettings
+    from ratheal.fe_core.settings import MeshSettings, NumericsSettings
 
     scenario = Scenario(bodyweight, kax, gap)
     if days < 1:
         raise InputError(f"--days must be >= 1, got {days}")
     layout_for(resolution)
-    rules = _rules(thresholds, stimulus_radius, rate_ramp_fraction, progenitor_diffusion)
+    base = model_version_settings(model_version)
+    rules = _rules(base.rules, thresholds, stimulus_radius, rate_ramp_fraction,
+                   progenitor_diffusion)
     check_output_path("--out", out)
     check_output_path("--plot", plot, PLOT_SUFFIXES)
     if vtu is not None and not vtu.parent.exists():
@@ -164,8 +170,8 @@ def simulate_command(
     from ratheal.fe_core.healing_loop import simulate
     from ratheal.training_data.progress import Progress
 
-    settings = ModelSettings(mesh=MeshSettings(resolution), rules=rules, days=days,
-                             numerics=NumericsSettings(linear_solver=solver))
+    settings = base.replace(mesh=MeshSettings(resolution), rules=rules, days=days,
+                            numerics=NumericsSettings(linear_solver=solver))
     bar = Progress(days + 1, label="simulate", enabled=not quiet)
     result = simulate(scenario, settings, progress=lambda day, total: bar.update("done"),
                       vtu_dir=vtu)

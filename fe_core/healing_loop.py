@@ -34,9 +34,10 @@ from ratheal.fe_core.geometry import healing_geometry, intact_geometry
 from ratheal.fe_core.loads import physiological_load
 from ratheal.fe_core.materials import mixture_properties
 from ratheal.fe_core.mesh import CORTEX, REGION_NAMES, TetMesh, build_mesh, layout_for
+from ratheal.fe_core.model_versions import model_version_of
 from ratheal.fe_core.operator import ElasticityOperator
 from ratheal.fe_core.progenitors import ProgenitorField
-from ratheal.fe_core.provenance import MODEL_VERSION, code_revision, package_versions
+from ratheal.fe_core.provenance import code_revision, package_versions
 from ratheal.fe_core.result import REGIONS, HealingResult
 from ratheal.fe_core.rules import stimuli, update_concentrations
 from ratheal.fe_core.scenario import Scenario
@@ -245,7 +246,7 @@ def simulate(
         warnings=warnings,
         settings=settings_to_dict(settings),
         provenance={
-            "model_version": MODEL_VERSION,
+            "model_version": model_version_of(settings),
             "settings_hash": settings_hash(settings),
             "code_revision": code_revision(),
             "versions": package_versions(),

@@ -420,6 +420,7 @@ def test_choice_options_list_the_librarys_choices_and_reject_others():
     from ratheal.fe_core.errors import InputError
     from ratheal.fe_core.geometry import MATERIAL_MODELS
     from ratheal.fe_core.mesh import RESOLUTIONS
+    from ratheal.fe_core.model_versions import MODEL_VERSIONS
     from ratheal.fe_core.settings import THRESHOLD_PRESETS
     from ratheal.fe_core.solver import make_solver
     from ratheal.surrogate.training.estimator import KERNELS
@@ -428,6 +429,7 @@ def test_choice_options_list_the_librarys_choices_and_reject_others():
     values = options.choice_values
     assert values(options.Resolution) == tuple(RESOLUTIONS)
     assert values(options.Thresholds) == tuple(THRESHOLD_PRESETS)
+    assert values(options.ModelVersion) == tuple(MODEL_VERSIONS)
     assert values(options.Backend) == tuple(BACKENDS)
     assert values(options.MaterialModel) == tuple(MATERIAL_MODELS)
     assert values(options.Kernel) == tuple(KERNELS)

@@ -234,14 +234,14 @@ def run_into_store(
     """
     check_run_options(jobs, backend, scheduler, threads_per_worker)
     check_simulator(simulator)
-    version = model_version()
     name = simulator_name(simulator)
     revision = code_revision()
     with store.lock():
         store.remove_stale_temporaries()
         todo = _todo(runs, store.read_many(run[0] for run in runs), retry_failed, spread)
         workers, threads = worker_threads(jobs, len(todo), backend, scheduler, threads_per_worker)
-        tasks = [RunTask(key, scenario, settings, simulator, name, version, revision, threads)
+        tasks = [RunTask(key, scenario, settings, simulator, name, model_version(settings),
+                         revision, threads)
                  for key, scenario, settings in todo]
         skipped = len(runs) - len(tasks)
         bar = Progress(len(runs), skipped=skipped, label=label, enabled=progress)

@@ -145,7 +145,7 @@ def simulated_targets(
         curves = [simulate(scenario, truth).to_dict() for scenario in scenarios]
     else:
         name = simulator_name(simulator)
-        tasks = [RunTask(str(i), scenario, truth, simulator, name, model_version(),
+        tasks = [RunTask(str(i), scenario, truth, simulator, name, model_version(truth),
                          code_revision(), threads)
                  for i, scenario in enumerate(scenarios)]
         records = {r["run_key"]: r for r in run_loky(tasks, workers, tasks[0].threads)}
@@ -190,7 +190,7 @@ def _search_info(tag: str, n_designs: int, seed: int, bounds: Mapping[str, tuple
     }
 
 
-def _run_keys(scenarios: Sequence[Scenario], design_runs: Sequence[ModelSettings], version: str,
+def _run_keys(scenarios: Sequence[Scenario], design_runs: Sequence[ModelSettings],
               simulator: str) -> list[list[str]]:
     """The run key of each design × target scenario (one row per design).
 
@@ -200,7 +200,8 @@ def _run_keys(scenarios: Sequence[Scenario], design_runs: Sequence[ModelSettings
         If two designs give the same keys (identical after rounding).
     """
     key_sim = None if simulator == DEFAULT_SIMULATOR else simulator
-    keys = [[run_key(s, settings, version, key_sim) for s in scenarios] for settings in design_runs]
+    keys = [[run_key(s, settings, model_version(settings), key_sim) for s in scenarios]
+            for settings in design_runs]
     flat = [k for row in keys for k in row]
     if len(set(flat)) != len(flat):
         raise InputError("two designs are identical (round-off of a very narrow range?); "
@@ -277,10 +278,10 @@ def run_calibration(
     if designs is None:
         designs = threshold_designs(n_designs, bounds, seed)
     designs = [dict(d) for d in designs]
-    version = model_version()
+    version = model_version(base)
     name = simulator_name(simulator)
     design_runs = [design_settings(base, d) for d in designs]
-    keys = _run_keys(targets.scenarios, design_runs, version, name)
+    keys = _run_keys(targets.scenarios, design_runs, name)
     flat = [k for row in keys for k in row]
     store = RunStore(store_dir if store_dir is not None else default_calibration_store())
     tag = _tag(targets, bounds, n_designs, seed, base, name)

@@ -70,9 +70,18 @@ def run_key(
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def model_version() -> str:
-    """Version of the simulation model: :data:`ratheal.fe_core.provenance.MODEL_VERSION`."""
-    return MODEL_VERSION
+def model_version(settings: ModelSettings | None = None) -> str:
+    """Version of the simulation model of runs with ``settings``.
+
+    The named version whose physics ``settings`` has
+    (:func:`ratheal.fe_core.model_versions.model_version_of`); without settings, or for other
+    physics, the default :data:`ratheal.fe_core.provenance.MODEL_VERSION`.
+    """
+    if settings is None:
+        return MODEL_VERSION
+    from ratheal.fe_core.model_versions import model_version_of
+
+    return model_version_of(settings)
 
 
 def library_versions() -> dict[str, str]:

@@ -145,7 +145,7 @@ def design_keys(
     InputError
         If two scenarios have the same key (a duplicated scenario).
     """
-    version = model_version()
+    version = model_version(settings)
     sim = _key_simulator(simulator)
     keys = [run_key(s, settings, version, sim) for s in design.scenarios]
     if len(set(keys)) != len(keys):
@@ -270,7 +270,7 @@ def run_design(
     settings = settings if settings is not None else ModelSettings()
     keys = design_keys(design, settings, simulator)
     store = RunStore(store_dir if store_dir is not None else default_store_dir())
-    version = model_version()
+    version = model_version(settings)
     name = simulator_name(simulator)
 
     def finish(counts: BatchCounts) -> GridStatus:
