@@ -13,7 +13,8 @@ Subpackages, one per job:
   output transforms), ``gp_numpy`` (exported GP + numpy predictor), ``curve_basis``,
   ``sigmoid_batch`` (the curves' sigmoid fits; the sigmoid itself is ``ratheal.fe_core.curves``),
   ``band`` (band, calibration, t_heal interval), ``model`` (:class:`SurrogateModel`),
-  ``artifact`` (files), ``prediction`` (:func:`predict`), ``blas_threads``;
+  ``artifact`` (files), ``npz_reader`` (the arrays of a model file), ``prediction``
+  (:func:`predict`), ``blas_threads``;
 - ``training`` — building a model from the training tables (scikit-learn): ``table``,
   ``estimator``, ``curve_estimator``, ``train``, ``fidelity`` (validation metrics),
   ``report``;

@@ -2,9 +2,10 @@
 
 The ``.json`` file holds the format name and version, everything a query needs besides arrays
 (features, transforms, band calibration, horizon), and the provenance and metrics; it also holds
-the SHA-256 of the ``.npz`` file so that a mismatched or damaged pair is detected. Any problem
-loading a model raises :class:`~ratheal.fe_core.errors.RathealError` naming the file and how to
-retrain it.
+the SHA-256 of the ``.npz`` file so that a mismatched or damaged pair is detected: loading reads
+the ``.npz`` once, checks the hash of those bytes, and takes the arrays out of them
+(:mod:`.npz_reader`). Any problem loading a model raises
+:class:`~ratheal.fe_core.errors.RathealError` naming the file and how to retrain it.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import hashlib
 import io
 import json
 import os
+import struct
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ from ratheal.fe_core.files import atomic_write_bytes, atomic_write_text, json_re
 from ratheal.surrogate.query.curve_basis import CurveBasis
 from ratheal.surrogate.query.gp_numpy import NumpyGP
 from ratheal.surrogate.query.model import SurrogateModel
+from ratheal.surrogate.query.npz_reader import npz_arrays, read_buffer
 from ratheal.surrogate.query.transforms import FEATURES, OUTPUT_NAMES, OUTPUT_TRANSFORMS
 
 __all__ = [
@@ -180,7 +183,11 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
             f"surrogate model {json_path} has format version {version!r} (made by ratheal "
             f"{made_by}); this ratheal reads format version {FORMAT_VERSION}: {hint}"
         )
-    if meta.get("npz_sha256") != _sha256(npz_path):
+    try:
+        npz_bytes = read_buffer(npz_path)
+    except OSError as exc:
+        raise corrupt(f"cannot read {npz_path.name}: {exc}") from None
+    if meta.get("npz_sha256") != hashlib.sha256(npz_bytes).hexdigest():
         raise corrupt(f"{npz_path.name} does not match the hash recorded in the JSON")
     try:
         q = meta["query"]
@@ -189,8 +196,7 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
         if (tuple(q["output_names"]) != OUTPUT_NAMES or any(f not in FEATURES for f in features)
                 or any(t not in OUTPUT_TRANSFORMS for t in transforms)):
             raise ValueError("unknown features, outputs or transforms")
-        with np.load(npz_path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        arrays = npz_arrays(npz_bytes)
         gps = tuple(NumpyGP.from_arrays(arrays, f"{name}__") for name in OUTPUT_NAMES)
         bounds = np.asarray(arrays["feature_bounds"], dtype=float)
         days = np.asarray(arrays["days"], dtype=float)
@@ -220,6 +226,7 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
             heal_level=float(q["heal_level_percent"]),
             curve=curve,
         )
-    except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+    except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile, EOFError,
+            struct.error) as exc:
         raise corrupt(f"{type(exc).__name__}: {exc}") from None
     return model
