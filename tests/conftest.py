@@ -1,6 +1,9 @@
 """Shared test set-up.
 
 - Every test gets its own, empty model store (``RATHEAL_HOME``).
+- ``synthetic_model`` / ``synthetic_stem``: the surrogate trained on the SYNTHETIC tables of
+  ``tests/surrogate_synth.py``, as an object and as model files (one per session; a test that
+  changes the files works on a copy).
 - The session fails if the repository's working tree changed while the tests ran: every test
   writes under its ``tmp_path`` only. The check compares ``git status`` (tracked, untracked
   and ignored paths) and the size and modification time of every path it lists, before and
@@ -27,6 +30,24 @@ CACHE_SUFFIXES = (".pyc", ".pyo")
 def _isolated_model_store(tmp_path_factory, monkeypatch):
     """No test reads or writes the user's model store (~/.local/share/ratheal)."""
     monkeypatch.setenv("RATHEAL_HOME", str(tmp_path_factory.mktemp("ratheal-home")))
+
+
+@pytest.fixture(scope="session")
+def synthetic_model():
+    """The surrogate trained on the synthetic tables (:func:`surrogate_synth.trained_synthetic`)."""
+    from surrogate_synth import trained_synthetic
+
+    return trained_synthetic()[0]
+
+
+@pytest.fixture(scope="session")
+def synthetic_stem(tmp_path_factory, synthetic_model):
+    """:func:`synthetic_model` saved as ``surrogate.npz`` + ``surrogate.json``; the stem's path."""
+    from ratheal.surrogate import save_model
+
+    path = tmp_path_factory.mktemp("synthetic-model") / "surrogate"
+    save_model(synthetic_model, path)
+    return path
 
 
 def _is_cache(relative: str) -> bool:

@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_console import assert_input_error, console
-from surrogate_synth import trained_synthetic, truth
+from surrogate_synth import truth
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
 from ratheal.fe_core.errors import InputError
-from ratheal.surrogate import save_model
 from ratheal.surrogate.analysis.compare import StudyResult, compare_studies, read_studies, verdict
 from ratheal.surrogate.analysis.heal_map import heal_map
 
@@ -34,18 +33,6 @@ app.COMMAND_MODULES[:] = [m for m in app.COMMAND_MODULES if importlib.util.find_
 sys.argv = ["ratheal", *sys.argv[1:]]
 app.main()
 """
-
-
-@pytest.fixture(scope="module")
-def model():
-    return trained_synthetic()[0]
-
-
-@pytest.fixture(scope="module")
-def stem(tmp_path_factory, model):
-    path = tmp_path_factory.mktemp("compare-model") / "surrogate"
-    save_model(model, path)
-    return path
 
 
 def _study(center=50.0, low=40.0, high=60.0, statistic="mean_sd") -> StudyResult:
@@ -124,12 +111,13 @@ def test_verdict_rule():
     assert verdict(iqr, 10, 5, 15, 0)[0] == "mismatch"
 
 
-def test_compare_uses_the_surrogate_at_each_row(model, tmp_path):
+def test_compare_uses_the_surrogate_at_each_row(synthetic_model, tmp_path):
     path = tmp_path / "s.csv"
     path.write_text(HEADER + "A,400,30,1,35,25,11,,,,\nB,300,80,0.8,14,,,40,30,50,\n"
                     "C,700,30,1,35,90,10,,,,out of range\n")
-    result = compare_studies(read_studies(path), model=model)
-    pred = model.evaluate(np.array([[400, 30, 1.0], [300, 80, 0.8]]), np.array([35.0, 14.0]))
+    result = compare_studies(read_studies(path), model=synthetic_model)
+    pred = synthetic_model.evaluate(np.array([[400, 30, 1.0], [300, 80, 0.8]]),
+                                    np.array([35.0, 14.0]))
     assert result.rows[0].kc_model == pytest.approx(pred["kc_mean"][0, 0])
     assert result.rows[1].kc_model == pytest.approx(pred["kc_mean"][1, 1])
     assert result.rows[0].difference == pytest.approx(result.rows[0].kc_model - 25)
@@ -139,30 +127,32 @@ def test_compare_uses_the_surrogate_at_each_row(model, tmp_path):
     assert json.loads(json.dumps(result.rows[1].to_dict()))["statistic"] == "median_iqr"
 
 
-def test_compare_command_on_the_shipped_example(stem, tmp_path):
+def test_compare_command_on_the_shipped_example(synthetic_stem, tmp_path):
     png = tmp_path / "fig5.png"
     result = runner.invoke(app_module.app, ["compare", "--studies", str(EXAMPLE), "--model",
-                                            str(stem), "--plot", str(png)])
+                                            str(synthetic_stem), "--plot", str(png)])
     assert result.exit_code == 0, result.output
     assert "Recknagel et al. 2011" in result.output and "25 ± 11" in result.output
     assert "4 rows:" in result.output and "NOT IN SEED" in result.output
     assert png.read_bytes()[:4] == b"\x89PNG"
     data = json.loads(runner.invoke(app_module.app, ["compare", "--studies", str(EXAMPLE),
-                                                     "--model", str(stem), "--format",
+                                                     "--model", str(synthetic_stem), "--format",
                                                      "json"]).stdout)
     assert data["scatter_percent"] == 14 and len(data["rows"]) == 4
     assert {r["verdict"] for r in data["rows"]} <= {"agree", "agree within scatter", "mismatch"}
     csv_out = runner.invoke(app_module.app, ["compare", "--studies", str(EXAMPLE), "--model",
-                                             str(stem), "--format", "csv", "--scatter", "20"])
+                                             str(synthetic_stem), "--format", "csv", "--scatter",
+                                             "20"])
     assert csv_out.stdout.splitlines()[0].startswith("study,bodyweight_g,")
     assert len(csv_out.stdout.strip().splitlines()) == 5
 
 
-def test_compare_bad_row_is_one_error_line_and_exit_code_2(stem, tmp_path):
+def test_compare_bad_row_is_one_error_line_and_exit_code_2(synthetic_stem, tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text(HEADER + "A,400,30,1,35,25,11,,,,\nB,400,30,,35,25,11,,,,\n")
     done = subprocess.run([sys.executable, "-c", DRIVER, "compare", "--studies", str(path),
-                           "--model", str(stem)], capture_output=True, text=True, timeout=60)
+                           "--model", str(synthetic_stem)], capture_output=True, text=True,
+                          timeout=60)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.strip() == (f"error: {path}: data row 2 (line 3), column gap_mm: "
                                    "missing value")
@@ -170,8 +160,8 @@ def test_compare_bad_row_is_one_error_line_and_exit_code_2(stem, tmp_path):
 
 # --- heal map --------------------------------------------------------------------------------
 
-def test_heal_map_follows_the_trends_of_the_model(model):
-    result = heal_map((1.0, 2.0), model=model, fine_points=9)
+def test_heal_map_follows_the_trends_of_the_model(synthetic_model):
+    result = heal_map((1.0, 2.0), model=synthetic_model, fine_points=9)
     one, two = result.table
     assert one.t_heal.shape == (7, 8) and result.fine[0].t_heal.shape == (9, 9)
     # slower healing for heavier rats, softer fixators and larger gaps [paper, Fig. 6]
@@ -184,19 +174,19 @@ def test_heal_map_follows_the_trends_of_the_model(model):
     assert one.t_heal[3, 4] == pytest.approx(expected, abs=1.5)  # 400 g, 50 N/mm
 
 
-def test_heal_map_command(stem, tmp_path, monkeypatch, capsys):
+def test_heal_map_command(synthetic_stem, tmp_path, monkeypatch, capsys):
     png = tmp_path / "fig6.png"
-    result = runner.invoke(app_module.app, ["heal-map", "--model", str(stem), "--plot",
+    result = runner.invoke(app_module.app, ["heal-map", "--model", str(synthetic_stem), "--plot",
                                             str(png)])
     assert result.exit_code == 0, result.output
     assert "gap 1 mm" in result.output and "gap 2 mm" in result.output
     assert "never" in result.output and png.read_bytes()[:4] == b"\x89PNG"
-    out = runner.invoke(app_module.app, ["heal-map", "--model", str(stem), "--gaps", "1.5",
-                                         "--format", "csv"])
+    out = runner.invoke(app_module.app, ["heal-map", "--model", str(synthetic_stem), "--gaps",
+                                         "1.5", "--format", "csv"])
     lines = out.stdout.strip().splitlines()
     assert lines[0] == ("gap_mm,bodyweight_g,kax_n_per_mm,t_heal_days,t_heal_lower_days,"
                         "t_heal_upper_days") and len(lines) == 1 + 7 * 8
-    bad = runner.invoke(app_module.app, ["heal-map", "--model", str(stem), "--gaps", "0"])
+    bad = runner.invoke(app_module.app, ["heal-map", "--model", str(synthetic_stem), "--gaps", "0"])
     assert isinstance(bad.exception, InputError)
-    assert_input_error(*console(monkeypatch, capsys, "heal-map", "--model", str(stem), "--gaps",
-                                "0"), ["--gaps", "> 0"])
+    assert_input_error(*console(monkeypatch, capsys, "heal-map", "--model", str(synthetic_stem),
+                                "--gaps", "0"), ["--gaps", "> 0"])

@@ -96,14 +96,19 @@ def test_patch_linear_field_gives_uniform_strain(small_callus_mesh):
     assert np.abs(strains - expected).max() < 1e-12
 
 
+def _uniform_stiffness(mesh, youngs_modulus_mpa: float):
+    """Global stiffness matrix of ``mesh`` with one modulus and ν = 0.3 everywhere."""
+    a_loc, b_loc = element_matrices(element_geometry(mesh))
+    lam, mu = lame_parameters(np.full(mesh.n_elements, youngs_modulus_mpa),
+                              np.full(mesh.n_elements, 0.3))
+    dofs = (3 * mesh.elements[:, :, None] + np.arange(3)).reshape(-1, 30)
+    return sparse_from_local(dofs, lam[:, None, None] * a_loc + mu[:, None, None] * b_loc,
+                             mesh.n_dofs)
+
+
 def test_patch_rigid_motion_gives_zero_strain_and_force(small_callus_mesh):
     mesh = small_callus_mesh
-    geom = element_geometry(mesh)
-    a_loc, b_loc = element_matrices(geom)
-    lam, mu = lame_parameters(np.full(mesh.n_elements, 1000.0), np.full(mesh.n_elements, 0.3))
-    dofs = (3 * mesh.elements[:, :, None] + np.arange(3)).reshape(-1, 30)
-    local = lam[:, None, None] * a_loc + mu[:, None, None] * b_loc
-    stiffness = sparse_from_local(dofs, local, mesh.n_dofs)
+    stiffness = _uniform_stiffness(mesh, 1000.0)
     omega = np.array([0.01, -0.02, 0.03])
     u = np.cross(omega, mesh.nodes) + np.array([0.1, 0.2, -0.3])
     force = stiffness @ u.ravel()
@@ -115,13 +120,7 @@ def test_patch_rigid_motion_gives_zero_strain_and_force(small_callus_mesh):
 
 def test_patch_uniform_strain_is_in_equilibrium_at_interior_nodes(small_callus_mesh):
     mesh = small_callus_mesh
-    geom = element_geometry(mesh)
-    a_loc, b_loc = element_matrices(geom)
-    lam, mu = lame_parameters(np.full(mesh.n_elements, 500.0), np.full(mesh.n_elements, 0.3))
-    dofs = (3 * mesh.elements[:, :, None] + np.arange(3)).reshape(-1, 30)
-    stiffness = sparse_from_local(
-        dofs, lam[:, None, None] * a_loc + mu[:, None, None] * b_loc, mesh.n_dofs
-    )
+    stiffness = _uniform_stiffness(mesh, 500.0)
     gradient = np.array([[1.0, 0.2, 0.0], [0.1, -0.5, 0.3], [0.0, 0.4, 0.7]]) * 1e-3
     force = (stiffness @ (mesh.nodes @ gradient.T).ravel()).reshape(-1, 3)
     # nodes not on any boundary face: count element faces

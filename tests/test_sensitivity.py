@@ -8,30 +8,16 @@ import json
 import numpy as np
 import pytest
 from cli_console import assert_input_error, console
-from surrogate_synth import trained_synthetic
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
 from ratheal.fe_core.beams import axial_stiffness_curve, offset_for_axial_stiffness
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.settings import FixatorSettings
-from ratheal.surrogate import save_model
 from ratheal.surrogate.analysis.sensitivity import OffsetKaxMap, sensitivity
 
 app_module.load_commands()
 runner = CliRunner()
-
-
-@pytest.fixture(scope="module")
-def model():
-    return trained_synthetic()[0]
-
-
-@pytest.fixture(scope="module")
-def stem(tmp_path_factory, model):
-    path = tmp_path_factory.mktemp("sens-model") / "surrogate"
-    save_model(model, path)
-    return path
 
 
 def test_offset_map_is_the_beam_theory_curve_at_the_nominal_offset():
@@ -46,16 +32,16 @@ def test_offset_map_is_the_beam_theory_curve_at_the_nominal_offset():
     assert -3.2 < mapping.log_slope() < -2.4  # Kax ~ offset^-3 for bending pins
 
 
-def test_same_seed_same_result_and_another_seed_another(model):
-    a = sensitivity(400, 30, 1.0, samples=400, seed=3, model=model, per_input=False)
-    b = sensitivity(400, 30, 1.0, samples=400, seed=3, model=model, per_input=False)
-    c = sensitivity(400, 30, 1.0, samples=400, seed=4, model=model, per_input=False)
+def test_same_seed_same_result_and_another_seed_another(synthetic_model):
+    a = sensitivity(400, 30, 1.0, samples=400, seed=3, model=synthetic_model, per_input=False)
+    b = sensitivity(400, 30, 1.0, samples=400, seed=3, model=synthetic_model, per_input=False)
+    c = sensitivity(400, 30, 1.0, samples=400, seed=4, model=synthetic_model, per_input=False)
     assert np.array_equal(a.kc_sd, b.kc_sd) and a.t_heal_sd == b.t_heal_sd
     assert not np.array_equal(a.kc_sd, c.kc_sd)
 
 
-def test_spread_grows_with_the_input_sds_and_vanishes_without_them(model):
-    kw = {"samples": 600, "seed": 1, "model": model, "per_input": False}
+def test_spread_grows_with_the_input_sds_and_vanishes_without_them(synthetic_model):
+    kw = {"samples": 600, "seed": 1, "model": synthetic_model, "per_input": False}
     none = sensitivity(400, 30, 1.0, 0.0, 0.0, 0.0, **kw)
     assert none.max_kc_sd == pytest.approx(0.0, abs=1e-9)
     assert none.t_heal_sd == pytest.approx(0.0, abs=1e-9)
@@ -73,8 +59,8 @@ def test_spread_grows_with_the_input_sds_and_vanishes_without_them(model):
         assert 0 < alone.by_input[name]["max_kc_sd"] <= alone.max_kc_sd * 1.05
 
 
-def test_offset_scatter_maps_to_kax_scatter(model):
-    r = sensitivity(400, 102, 1.0, 0.0, 0.0, 0.5, samples=2000, seed=0, model=model,
+def test_offset_scatter_maps_to_kax_scatter(synthetic_model):
+    r = sensitivity(400, 102, 1.0, 0.0, 0.0, 0.5, samples=2000, seed=0, model=synthetic_model,
                     per_input=False)
     # Kax ∝ offset^s: relative SD ≈ |s| · 0.5 / offset
     expected = abs(r.kax_log_slope) * 0.5 / r.offset_mm * 102.0
@@ -83,8 +69,8 @@ def test_offset_scatter_maps_to_kax_scatter(model):
     assert any("outside the paper's validity range" in w for w in r.warnings)  # Kax > 119
 
 
-def test_statistics_are_consistent(model):
-    r = sensitivity(400, 50, 1.5, samples=500, seed=2, model=model, days=[0, 14, 28, 42])
+def test_statistics_are_consistent(synthetic_model):
+    r = sensitivity(400, 50, 1.5, samples=500, seed=2, model=synthetic_model, days=[0, 14, 28, 42])
     assert list(r.days) == [0, 14, 28, 42]
     assert np.all(r.kc_min <= r.kc_p2_5) and np.all(r.kc_p2_5 <= r.kc_mean)
     assert np.all(r.kc_mean <= r.kc_p97_5) and np.all(r.kc_p97_5 <= r.kc_max)
@@ -99,14 +85,14 @@ def test_statistics_are_consistent(model):
     ({"sd_gap_mm": -0.1}, "must be >= 0"),
     ({"motion": "rigid"}, "motion must be"),
 ])
-def test_bad_arguments(model, kwargs, message):
+def test_bad_arguments(synthetic_model, kwargs, message):
     with pytest.raises(InputError, match=message):
-        sensitivity(400, 30, 1.0, model=model, **kwargs)
+        sensitivity(400, 30, 1.0, model=synthetic_model, **kwargs)
 
 
-def test_sensitivity_command_formats_and_plot(stem, tmp_path):
+def test_sensitivity_command_formats_and_plot(synthetic_stem, tmp_path):
     base = ["sensitivity", "--bodyweight", "400", "--kax", "30", "--gap", "1", "--samples",
-            "300", "--model", str(stem)]
+            "300", "--model", str(synthetic_stem)]
     table = runner.invoke(app_module.app, base)
     assert table.exit_code == 0, table.output
     for part in ("pin offset 15.19 ± 0.5 mm", "largest SD", "Time to heal", "One input at"):
@@ -128,9 +114,9 @@ def test_sensitivity_command_formats_and_plot(stem, tmp_path):
     (["--plot", "{tmp}/out.gif"], "--plot must end in"),
     (["--format", "xml"], "--format must be one of"),
 ])
-def test_sensitivity_bad_input(stem, extra, message, tmp_path, monkeypatch, capsys):
+def test_sensitivity_bad_input(synthetic_stem, extra, message, tmp_path, monkeypatch, capsys):
     args = ["sensitivity", "--bodyweight", "400", "--kax", "30", "--gap", "1", "--model",
-            str(stem), *(a.replace("{tmp}", str(tmp_path)) for a in extra)]
+            str(synthetic_stem), *(a.replace("{tmp}", str(tmp_path)) for a in extra)]
     result = runner.invoke(app_module.app, args)
     assert isinstance(result.exception, InputError) and message in str(result.exception)
     assert_input_error(*console(monkeypatch, capsys, *args), message)

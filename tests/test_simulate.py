@@ -61,6 +61,19 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
                           timeout=600)
 
 
+#: A valid scenario, the prefix of the bad-input cases that break one option after it.
+SCENARIO_ARGS = ["--bodyweight", "400", "--kax", "30", "--gap", "1"]
+#: Options that take a number >= 0: (option, bad value, the value as the error shows it).
+NON_NEGATIVE_CASES = [
+    ("--stimulus-radius", "-1", "-1.0"),
+    ("--stimulus-radius", "nan", "nan"),
+    ("--rate-ramp-fraction", "-0.1", "-0.1"),
+    ("--rate-ramp-fraction", "inf", "inf"),
+    ("--progenitor-diffusion", "-0.5", "-0.5"),
+    ("--progenitor-diffusion", "nan", "nan"),
+]
+
+
 @pytest.mark.parametrize(
     ("args", "parts"),
     [
@@ -68,24 +81,12 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
          ["bodyweight", "must be > 0", "got 0"]),
         (["--bodyweight", "400", "--kax", "-3", "--gap", "1"], ["kax", "must be > 0", "got -3"]),
         (["--bodyweight", "400", "--kax", "30", "--gap", "nan"], ["gap", "finite", "got nan"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--days", "0"],
-         ["--days must be >= 1", "got 0"]),
+        ([*SCENARIO_ARGS, "--days", "0"], ["--days must be >= 1", "got 0"]),
         (["--bodyweight", "abc", "--kax", "30", "--gap", "1"],
          ["Invalid value for '--bodyweight'"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--thresholds", "dog"],
-         ["unknown thresholds 'dog'"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "-1"],
-         ["--stimulus-radius must be a number >= 0", "got -1.0"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--stimulus-radius", "nan"],
-         ["--stimulus-radius must be a number >= 0", "got nan"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "-0.1"],
-         ["--rate-ramp-fraction must be a number >= 0", "got -0.1"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--rate-ramp-fraction", "inf"],
-         ["--rate-ramp-fraction must be a number >= 0", "got inf"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "-0.5"],
-         ["--progenitor-diffusion must be a number >= 0", "got -0.5"]),
-        (["--bodyweight", "400", "--kax", "30", "--gap", "1", "--progenitor-diffusion", "nan"],
-         ["--progenitor-diffusion must be a number >= 0", "got nan"]),
+        ([*SCENARIO_ARGS, "--thresholds", "dog"], ["unknown thresholds 'dog'"]),
+        *(([*SCENARIO_ARGS, option, value], [f"{option} must be a number >= 0", f"got {shown}"])
+          for option, value, shown in NON_NEGATIVE_CASES),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(args, parts):

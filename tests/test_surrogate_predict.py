@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from surrogate_synth import lhs_inputs, trained_synthetic, truth
+from surrogate_synth import lhs_inputs, truth
 
 from ratheal.fe_core.errors import InputError, RathealError
-from ratheal.surrogate import FORMAT_VERSION, Prediction, load_model, predict, save_model
+from ratheal.surrogate import FORMAT_VERSION, Prediction, load_model, predict
 from ratheal.surrogate.query.artifact import model_paths
 from ratheal.surrogate.query.prediction import stale_model_warning
 
@@ -24,20 +24,8 @@ def scenario_warnings(prediction: Prediction) -> list[str]:
     return [w for w in prediction.warnings if not w.startswith(STALE)]
 
 
-@pytest.fixture(scope="module")
-def model():
-    return trained_synthetic()[0]
-
-
-@pytest.fixture(scope="module")
-def saved(tmp_path_factory, model):
-    stem = tmp_path_factory.mktemp("model") / "surrogate"
-    save_model(model, stem)
-    return stem
-
-
-def test_scalar_prediction_has_all_fields(model):
-    p = predict(400, 50, 1.0, model=model)
+def test_scalar_prediction_has_all_fields(synthetic_model):
+    p = predict(400, 50, 1.0, model=synthetic_model)
     assert isinstance(p, Prediction) and p.n_scenarios == 1
     assert p.days.shape == (85,) and p.kc_mean.shape == (85,)
     assert np.all(p.kc_lower <= p.kc_mean) and np.all(p.kc_mean <= p.kc_upper)
@@ -56,12 +44,12 @@ def test_scalar_prediction_has_all_fields(model):
     assert p.simulated_days == 84.0
 
 
-def test_vectorised_equals_scalar(model):
+def test_vectorised_equals_scalar(synthetic_model):
     x = np.vstack([lhs_inputs(7, seed=3), [[600.0, 8.0, 2.5]]])
-    many = predict(x[:, 0], x[:, 1], x[:, 2], model=model)
+    many = predict(x[:, 0], x[:, 1], x[:, 2], model=synthetic_model)
     assert many.n_scenarios == 8 and many.kc_mean.shape == (8, 85)
     for i, (bw, kax, gap) in enumerate(x):
-        one = predict(bw, kax, gap, model=model)
+        one = predict(bw, kax, gap, model=synthetic_model)
         np.testing.assert_allclose(many.kc_mean[i], one.kc_mean, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(many.kc_lower[i], one.kc_lower, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(many.kc_upper[i], one.kc_upper, rtol=1e-9, atol=1e-9)
@@ -74,17 +62,17 @@ def test_vectorised_equals_scalar(model):
     assert len(scenario_warnings(many)) == 1 and "1 of 8 scenarios" in many.warnings[0]
 
 
-def test_broadcasting_and_large_batches_are_chunked_consistently(model):
+def test_broadcasting_and_large_batches_are_chunked_consistently(synthetic_model):
     gaps = np.linspace(0.5, 2.0, 1500)
-    many = predict(400.0, 50.0, gaps, model=model)
+    many = predict(400.0, 50.0, gaps, model=synthetic_model)
     assert many.kc_mean.shape == (1500, 85)
-    one = predict(400.0, 50.0, gaps[1234], model=model)
+    one = predict(400.0, 50.0, gaps[1234], model=synthetic_model)
     np.testing.assert_allclose(many.kc_mean[1234], one.kc_mean, rtol=1e-9, atol=1e-9)
     assert np.all(np.diff(many.t0) > 0)  # larger gaps heal later (the synthetic truth)
 
 
-def test_custom_days(model):
-    p = predict(400, 50, 1.0, days=[0, 14, 28, 100], model=model)
+def test_custom_days(synthetic_model):
+    p = predict(400, 50, 1.0, days=[0, 14, 28, 100], model=synthetic_model)
     assert p.days.tolist() == [0, 14, 28, 100] and p.kc_mean.shape == (4,)
     assert any("beyond the simulated period" in w for w in p.warnings)
 
@@ -102,19 +90,19 @@ def test_custom_days(model):
         (([400, 500], [50, 60, 70], 1.0), "cannot be broadcast"),
     ],
 )
-def test_bad_input_raises_input_error(model, args, message):
+def test_bad_input_raises_input_error(synthetic_model, args, message):
     with pytest.raises(InputError, match=message):
-        predict(*args, model=model)
+        predict(*args, model=synthetic_model)
 
 
 @pytest.mark.parametrize("days", [[-1, 5], [], ["a"], [float("nan")], [[1, 2], [3, 4]]])
-def test_bad_days_raise_input_error(model, days):
+def test_bad_days_raise_input_error(synthetic_model, days):
     with pytest.raises(InputError, match="days"):
-        predict(400, 50, 1.0, days=days, model=model)
+        predict(400, 50, 1.0, days=days, model=synthetic_model)
 
 
-def test_outside_the_validity_range_answers_with_a_warning_and_a_flag(model):
-    p = predict(700, 5, 3.0, model=model)
+def test_outside_the_validity_range_answers_with_a_warning_and_a_flag(synthetic_model):
+    p = predict(700, 5, 3.0, model=synthetic_model)
     assert p.in_validity_range is False
     assert len(scenario_warnings(p)) == 1
     for part in ("bodyweight_g=700", "kax_n_per_mm=5", "gap_mm=3", "extrapolation"):
@@ -122,17 +110,18 @@ def test_outside_the_validity_range_answers_with_a_warning_and_a_flag(model):
     assert np.all(np.isfinite(p.kc_mean))
 
 
-def test_never_healing_scenario_has_nan_t_heal(model):
-    p = predict(550, 10, 2.0, model=model)  # synthetic truth: a = 86 % < 90 %
+def test_never_healing_scenario_has_nan_t_heal(synthetic_model):
+    p = predict(550, 10, 2.0, model=synthetic_model)  # synthetic truth: a = 86 % < 90 %
     assert p.a < 90 and math.isnan(p.t_heal_days)
     assert math.isnan(p.t_heal_upper_days)
     d = p.to_dict()
     assert d["t_heal_days"] is None and d["t_heal_upper_days"] is None
 
 
-def test_to_dict_is_json_ready(model):
+def test_to_dict_is_json_ready(synthetic_model):
     x = lhs_inputs(3, seed=8)
-    for p in (predict(400, 50, 1.0, model=model), predict(x[:, 0], x[:, 1], x[:, 2], model=model)):
+    for p in (predict(400, 50, 1.0, model=synthetic_model),
+              predict(x[:, 0], x[:, 1], x[:, 2], model=synthetic_model)):
         d = p.to_dict()
         text = json.dumps(d, allow_nan=False)
         back = json.loads(text)
@@ -142,13 +131,13 @@ def test_to_dict_is_json_ready(model):
                              "ifm_mm", "ifs", "in_validity_range", "warnings", "fidelity"}
 
 
-def test_artifact_round_trip(model, saved):
-    npz, js = model_paths(saved)
+def test_artifact_round_trip(synthetic_model, synthetic_stem):
+    npz, js = model_paths(synthetic_stem)
     assert npz.is_file() and js.is_file()
-    loaded = load_model(saved)
+    loaded = load_model(synthetic_stem)
     assert load_model(js) is loaded  # cached, whichever file is named
     x = lhs_inputs(20, seed=4)
-    a = predict(x[:, 0], x[:, 1], x[:, 2], model=model)
+    a = predict(x[:, 0], x[:, 1], x[:, 2], model=synthetic_model)
     b = predict(x[:, 0], x[:, 1], x[:, 2], model=loaded)
     for name in ("kc_mean", "kc_lower", "kc_upper", "a_sd", "t_heal_days"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
@@ -181,22 +170,22 @@ def _expect_error(stem, pattern):
     return message
 
 
-def test_corrupt_json_names_the_file_and_how_to_retrain(saved, tmp_path):
-    stem = _copy(saved, tmp_path)
+def test_corrupt_json_names_the_file_and_how_to_retrain(synthetic_stem, tmp_path):
+    stem = _copy(synthetic_stem, tmp_path)
     (tmp_path / "copy.json").write_text('{"format": "ratheal-surr')
     message = _expect_error(stem, "corrupt")
     assert str(tmp_path / "copy.json") in message
 
 
-def test_truncated_npz_is_reported_as_corrupt(saved, tmp_path):
-    stem = _copy(saved, tmp_path)
+def test_truncated_npz_is_reported_as_corrupt(synthetic_stem, tmp_path):
+    stem = _copy(synthetic_stem, tmp_path)
     data = (tmp_path / "copy.npz").read_bytes()
     (tmp_path / "copy.npz").write_bytes(data[: len(data) // 2])
     _expect_error(stem, "corrupt")
 
 
-def test_damaged_npz_with_a_matching_hash_is_still_reported(saved, tmp_path):
-    stem = _copy(saved, tmp_path)
+def test_damaged_npz_with_a_matching_hash_is_still_reported(synthetic_stem, tmp_path):
+    stem = _copy(synthetic_stem, tmp_path)
     (tmp_path / "copy.npz").write_bytes(b"not a zip file")
     meta = json.loads((tmp_path / "copy.json").read_text())
     import hashlib
@@ -206,8 +195,8 @@ def test_damaged_npz_with_a_matching_hash_is_still_reported(saved, tmp_path):
     _expect_error(stem, "corrupt")
 
 
-def test_incompatible_format_version(saved, tmp_path):
-    stem = _copy(saved, tmp_path)
+def test_incompatible_format_version(synthetic_stem, tmp_path):
+    stem = _copy(synthetic_stem, tmp_path)
     meta = json.loads((tmp_path / "copy.json").read_text())
     meta["format_version"] = FORMAT_VERSION + 1
     (tmp_path / "copy.json").write_text(json.dumps(meta))
@@ -221,18 +210,18 @@ def test_missing_model_file(tmp_path):
     assert "ratheal train" in str(info.value)
 
 
-def test_a_model_of_other_fe_settings_says_so_and_one_of_the_defaults_does_not(model):
+def test_a_model_of_other_fe_settings_says_so_and_one_of_the_defaults_does_not(synthetic_model):
     import copy
 
     from ratheal.fe_core.provenance import MODEL_VERSION
     from ratheal.fe_core.settings import ModelSettings, settings_hash
 
-    p = predict(400, 50, 1.0, model=model)  # synthetic runs: settings "synthetic-test"
+    p = predict(400, 50, 1.0, model=synthetic_model)  # synthetic runs: settings "synthetic-test"
     notice = [w for w in p.warnings if w.startswith(STALE)]
     assert len(notice) == 1 and "synthetic-test" in notice[0]
     assert f"model version {MODEL_VERSION}" in notice[0]
-    current = copy.copy(model)
-    current.metadata = copy.deepcopy(model.metadata)
+    current = copy.copy(synthetic_model)
+    current.metadata = copy.deepcopy(synthetic_model.metadata)
     current.metadata["training_data"]["provenance"]["settings_hash"] = [
         "0123456789abcdef", settings_hash(ModelSettings())]
     assert stale_model_warning(current) is None
