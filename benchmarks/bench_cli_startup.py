@@ -38,6 +38,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from _common import finish, run_conditions  # the sibling module (benchmarks/)
+
 #: Most ``ratheal predict`` process time, as a multiple of the ``import numpy`` process.
 TARGET_RATIO = 1.8
 #: The query that is timed.
@@ -108,10 +110,8 @@ def measure(repeat: int) -> dict[str, Any]:
         "baseline": f"{sys.executable} -c 'import numpy'",
         "repeat": repeat,
         "target_ratio": TARGET_RATIO,
-        "pythondontwritebytecode": bool(os.environ.get("PYTHONDONTWRITEBYTECODE")),
         "conditions": conditions,
-        "python": sys.version.split()[0],
-        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        **run_conditions(),
     }
 
 
@@ -136,11 +136,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"  {name:<16} {f['cli_median_s']:>13.3f} s {f['baseline_median_s']:>10.3f} s "
               f"{f['ratio_of_medians']:>5.2f}× {f['median_pair_ratio']:>9.2f}×  "
               f"(target ≤ {TARGET_RATIO}×: {ok})")
-    if figures["load_average"] is not None:
-        print(f"  1-minute load average at the end: {figures['load_average']:.2f}")
-    if opts.json:
-        Path(opts.json).write_text(json.dumps(figures, indent=1) + "\n")
-    return figures
+    return finish(figures, opts.json, "at the end")
 
 
 if __name__ == "__main__":

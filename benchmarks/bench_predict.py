@@ -21,7 +21,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -32,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import finish, run_conditions  # the sibling module (benchmarks/)
 
 REPO = Path(__file__).resolve().parent.parent
 TARGETS = {"single_ms": 1.0, "batch_10k_s": 1.0, "cli_process_s": 0.35}
@@ -207,9 +207,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "baseline_process_s": base_s,
         "baseline_over_cli": base_s / cli_s,
         "cli_command": how,
-        "python": sys.version.split()[0],
-        "pythondontwritebytecode": bool(os.environ.get("PYTHONDONTWRITEBYTECODE")),
-        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        **run_conditions(),
     }
     rows = [
         ("predict(), one scenario, warm", f"{single_ms:.3f} ms", "≤ 1 ms",
@@ -229,11 +227,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if figures["pythondontwritebytecode"]:
         print("  note: PYTHONDONTWRITEBYTECODE is set, so uncached sources are compiled at "
               "every start")
-    if figures["load_average"] is not None:
-        print(f"  1-minute load average during the run: {figures['load_average']:.2f}")
-    if opts.json:
-        Path(opts.json).write_text(json.dumps(figures, indent=1) + "\n")
-    return figures
+    return finish(figures, opts.json, "during the run")
 
 
 if __name__ == "__main__":

@@ -51,15 +51,21 @@ def cold_solve_seconds(model: HealingModel, offset_mm: float) -> float:
     return seconds
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+def simulation_args(description: str, repeats: int) -> tuple[argparse.Namespace, ModelSettings]:
+    """Read ``--resolution``, ``--days`` and ``--repeats`` (default ``repeats``), silence the FE
+    model's warnings, and return the arguments and the model settings they make."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--resolution", default="default")
     parser.add_argument("--days", type=int, default=84)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=repeats)
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    return args, ModelSettings(mesh=MeshSettings(args.resolution), days=args.days)
+
+
+def main() -> None:
+    args, settings = simulation_args(__doc__, repeats=3)
     scenario = Scenario(400.0, 30.0, 1.0)
-    settings = ModelSettings(mesh=MeshSettings(args.resolution), days=args.days)
     model = HealingModel(scenario, settings)
     offset = model.match_fixator().offset_mm
     walls, colds, result = [], [], None

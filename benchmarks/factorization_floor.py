@@ -16,27 +16,21 @@ Run: python benchmarks/factorization_floor.py [--resolution default] [--days 84]
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
-import warnings
 
-from bench_simulate import day0_physiological_system  # the sibling script (benchmarks/)
+from bench_simulate import (  # the sibling script (benchmarks/)
+    day0_physiological_system,
+    simulation_args,
+)
 
 from ratheal.fe_core.healing_loop import HealingModel
 from ratheal.fe_core.scenario import Scenario
-from ratheal.fe_core.settings import MeshSettings, ModelSettings
 from ratheal.fe_core.solver import make_solver
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--resolution", default="default")
-    parser.add_argument("--days", type=int, default=84)
-    parser.add_argument("--repeats", type=int, default=7)
-    args = parser.parse_args()
-    warnings.filterwarnings("ignore")
-    settings = ModelSettings(mesh=MeshSettings(args.resolution), days=args.days)
+    args, settings = simulation_args(__doc__, repeats=7)
     model = HealingModel(Scenario(400.0, 30.0, 1.0), settings)
     matrix, rhs = day0_physiological_system(model, model.match_fixator().offset_mm)
     name = settings.numerics.linear_solver
