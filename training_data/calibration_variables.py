@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from ratheal.fe_core.errors import InputError
@@ -28,6 +28,7 @@ __all__ = [
     "with_setting",
     "with_settings",
     "split_bounds",
+    "read_bounds",
     "parse_assignments",
     "parse_variable_ranges",
     "check_rule_order",
@@ -155,21 +156,67 @@ def parse_variable_ranges(base: ModelSettings, specs: Sequence[str]) -> dict[str
         For a malformed item, an unknown or non-numeric setting, a repeated name, a non-finite
         bound or low > high.
     """
+
+    def check(name: str, low: float, high: float) -> None:
+        if not _is_number(get_setting(base, name)) or isinstance(get_setting(base, name), int):
+            raise InputError(f"--vary: {name} is not a real-valued setting")
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise InputError(f"--vary: {name}: bounds must be finite numbers")
+
+    return read_bounds(specs, "--vary", "use section.field=low:high in the setting's units, "
+                       "e.g. load.moment_x_bw_mm=25:40", check=check, key=setting_path)
+
+
+def read_bounds(
+    specs: Iterable[str],
+    option: str,
+    usage: str,
+    *,
+    unit: str = "",
+    check: Callable[[str, float, float], None] | None = None,
+    key: Callable[[str], str] = str,
+) -> dict[str, tuple[float, float]]:
+    """Read ``name=low:high`` (or ``name=value``) items of a command-line option.
+
+    Parameters
+    ----------
+    specs : iterable of str
+        The items, one each.
+    option : str
+        The option's name, e.g. ``"--vary"``, at the start of every error message.
+    usage : str
+        How an item is written, said when one cannot be read.
+    unit : str, optional
+        Unit shown after the bounds in the low > high message, e.g. ``" %"``.
+    check : callable, optional
+        ``check(name, low, high)`` raises :class:`InputError` for a name or bounds the option
+        does not take; called for each item as it is read.
+    key : callable, optional
+        The identity of a name: two items whose names have the same key are a repeat.
+
+    Returns
+    -------
+    dict
+        ``{name: (low, high)}`` in the order given, in the items' own units.
+
+    Raises
+    ------
+    InputError
+        For an item that cannot be read, one that ``check`` refuses, a repeated name, or
+        low > high.
+    """
     ranges: dict[str, tuple[float, float]] = {}
     for spec in specs:
         try:
             name, low, high = split_bounds(spec)
         except ValueError:
-            raise InputError(f"--vary: cannot read {spec!r} (use section.field=low:high in the "
-                             "setting's units, e.g. load.moment_x_bw_mm=25:40)") from None
-        if not _is_number(get_setting(base, name)) or isinstance(get_setting(base, name), int):
-            raise InputError(f"--vary: {name} is not a real-valued setting")
-        if name in ranges or setting_path(name) in map(setting_path, ranges):
-            raise InputError(f"--vary: {name} given twice")
-        if not (math.isfinite(low) and math.isfinite(high)):
-            raise InputError(f"--vary: {name}: bounds must be finite numbers")
+            raise InputError(f"{option}: cannot read {spec!r} ({usage})") from None
+        if check is not None:
+            check(name, low, high)
+        if key(name) in map(key, ranges):
+            raise InputError(f"{option}: {name} given twice")
         if low > high:
-            raise InputError(f"--vary: {name}: low {low:g} > high {high:g}")
+            raise InputError(f"{option}: {name}: low {low:g}{unit} > high {high:g}{unit}")
         ranges[name] = (low, high)
     return ranges
 

@@ -17,7 +17,7 @@ from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.settings import ModelSettings
 from ratheal.training_data.calibration_variables import (
     check_rule_order,
-    split_bounds,
+    read_bounds,
     with_settings,
 )
 
@@ -110,19 +110,10 @@ def parse_ranges(text: str | Sequence[str] | None) -> dict[str, tuple[float, flo
     parts: list[str] = []
     for chunk in ([text] if isinstance(text, str) else list(text or [])):
         parts.extend(p.strip() for p in chunk.split(",") if p.strip())
-    ranges: dict[str, tuple[float, float]] = {}
-    for part in parts:
-        try:
-            name, low, high = split_bounds(part)
-        except ValueError:
-            raise InputError(f"--ranges: cannot read {part!r} (use name=low:high or name=value, "
-                             "in %, e.g. ev_cart_high=-2:-0.5)") from None
-        if name in ranges:
-            raise InputError(f"--ranges: {name} given twice")
-        if low > high:
-            raise InputError(f"--ranges: {name}: low {low:g} % > high {high:g} %")
-        ranges[name] = (low / 100.0, high / 100.0)
-    return check_ranges(ranges)
+    percent = read_bounds(parts, "--ranges", "use name=low:high or name=value, in %, e.g. "
+                          "ev_cart_high=-2:-0.5", unit=" %")
+    return check_ranges({name: (low / 100.0, high / 100.0)
+                         for name, (low, high) in percent.items()})
 
 
 def threshold_designs(
