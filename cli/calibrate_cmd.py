@@ -168,13 +168,13 @@ def _problem(targets: Path, resolution: str, days: int | None, ranges: list[str]
              vary: list[str] | None, set_: list[str] | None) -> tuple[Any, Any, dict]:
     """The targets, the base FE settings and the search ranges of the variables."""
     from ratheal.fe_core.errors import InputError
-    from ratheal.training_data.calibration import parse_ranges
     from ratheal.training_data.calibration_variables import (
         parse_assignments,
         parse_variable_ranges,
         with_settings,
     )
     from ratheal.training_data.targets import read_targets
+    from ratheal.training_data.thresholds import parse_ranges
 
     target_set = read_targets(targets)
     last_day = target_set.last_day
@@ -192,8 +192,9 @@ def _search(target_set: Any, designs: int, bounds: dict, seed: int | None,
     """Run the designs: those of --designs-from, a hypercube, or a hypercube and rounds."""
     from joblib import cpu_count
 
-    from ratheal.training_data.calibration import DEFAULT_SEED, run_calibration
+    from ratheal.training_data.calibration import run_calibration
     from ratheal.training_data.simulators import DEFAULT_SIMULATOR
+    from ratheal.training_data.thresholds import DEFAULT_SEED
 
     options = options | {"jobs": options["jobs"] or cpu_count(),
                          "simulator": options["simulator"] or DEFAULT_SIMULATOR}
@@ -248,7 +249,7 @@ def _ranking_dicts(result: Any, top: int) -> list[dict[str, Any]]:
 
 def _table(result: Any, designs: int, target_set: Any, top: int) -> list[str]:
     """The table output."""
-    from ratheal.training_data.calibration import THRESHOLDS, design_variables
+    from ratheal.training_data.thresholds import THRESHOLDS, design_variables
 
     info = result.info
     names = design_variables(result.ranking[0].thresholds) if result.ranking else THRESHOLDS

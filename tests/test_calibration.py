@@ -21,19 +21,18 @@ from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.result import HealingResult
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings, paper_rat_settings
-from ratheal.training_data.calibration import (
+from ratheal.training_data.calibration import run_calibration, simulated_targets
+from ratheal.training_data.calibration_output import score_curves
+from ratheal.training_data.targets import TargetSet, read_targets, target_weights
+from ratheal.training_data.thresholds import (
     DEFAULT_RANGES,
     PAPER_VALUES,
     SHEEP_VALUES,
     THRESHOLDS,
     check_ranges,
     parse_ranges,
-    run_calibration,
-    score_curves,
-    simulated_targets,
     threshold_designs,
 )
-from ratheal.training_data.targets import TargetSet, read_targets, target_weights
 
 app_module.load_commands()
 runner = CliRunner()
@@ -225,14 +224,21 @@ def test_horizon_shorter_than_the_targets_is_an_input_error(tmp_path):
                         store_dir=tmp_path, simulator=threshold_simulator, progress=False)
 
 
-def test_calibrate_command(tmp_path):
-    targets = tmp_path / "targets.csv"
-    targets.write_text("bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean,kc_sd,note\n"
-                       "400,102,1,10,50,10,rigid\n400,30,1,12,20,,flexible\n")
-    args = ["calibrate", "--targets", str(targets), "--designs", "8", "--jobs", "1",
+def calibrate_args(tmp_path: Path, targets_csv: str, simulator: str, designs: int,
+                   seed: int) -> list[str]:
+    """``ratheal calibrate`` arguments for a quiet one-job run of a test double: the targets
+    written from ``targets_csv``, the store and the output folder under ``tmp_path``."""
+    targets = _write(tmp_path / "targets.csv", targets_csv)
+    return ["calibrate", "--targets", str(targets), "--designs", str(designs), "--jobs", "1",
             "--store", str(tmp_path / "store"), "--out", str(tmp_path / "out"), "--quiet",
-            "--simulator", "test_calibration:threshold_simulator", "--seed", "5", "--ranges",
-            "ed_cart_high=23"]
+            "--simulator", simulator, "--seed", str(seed)]
+
+
+def test_calibrate_command(tmp_path):
+    args = [*calibrate_args(tmp_path, "bodyweight_g,kax_n_per_mm,gap_mm,day,kc_mean,kc_sd,note\n"
+                                      "400,102,1,10,50,10,rigid\n400,30,1,12,20,,flexible\n",
+                            "test_calibration:threshold_simulator", designs=8, seed=5),
+            "--ranges", "ed_cart_high=23"]
     result = runner.invoke(app_module.app, args)
     assert result.exit_code == 0, result.output
     assert "8 designs × 2 scenarios = 16 runs" in result.output

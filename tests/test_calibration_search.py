@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_calibration import calibrate_args
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
@@ -15,12 +16,7 @@ from ratheal.fe_core.result import REGIONS, HealingResult
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings
 from ratheal.surrogate.operations.calibration_search import propose_designs
-from ratheal.training_data.calibration import (
-    check_ranges,
-    design_settings,
-    score_curves,
-    threshold_designs,
-)
+from ratheal.training_data.calibration_output import score_curves
 from ratheal.training_data.calibration_variables import (
     get_setting,
     parse_assignments,
@@ -28,6 +24,7 @@ from ratheal.training_data.calibration_variables import (
     with_setting,
 )
 from ratheal.training_data.targets import read_targets
+from ratheal.training_data.thresholds import check_ranges, design_settings, threshold_designs
 
 app_module.load_commands()
 runner = CliRunner()
@@ -171,12 +168,10 @@ def test_emulator_proposals_improve_on_the_hypercube_and_are_reproducible():
 
 
 def test_guided_calibrate_command_varies_the_moment_and_resumes(tmp_path):
-    targets = tmp_path / "targets.csv"
-    targets.write_text("bodyweight_g,kax_n_per_mm,gap_mm,day,kc_min,kc_max,gap_bone_min\n"
-                       "400,102,1,14,80,,0.5\n400,30,1,14,14,36,\n")
-    args = ["calibrate", "--targets", str(targets), "--designs", "6", "--jobs", "1",
-            "--store", str(tmp_path / "store"), "--out", str(tmp_path / "out"), "--quiet",
-            "--simulator", "test_calibration_search:moment_simulator", "--seed", "2",
+    targets_csv = ("bodyweight_g,kax_n_per_mm,gap_mm,day,kc_min,kc_max,gap_bone_min\n"
+                   "400,102,1,14,80,,0.5\n400,30,1,14,14,36,\n")
+    args = [*calibrate_args(tmp_path, targets_csv, "test_calibration_search:moment_simulator",
+                            designs=6, seed=2),
             "--ranges", "ev_cart_low=-5,ev_cart_high=-1,ed_cart_high=25,ed_bone_high=20",
             "--vary", "load.moment_x_bw_mm=0:60", "--set", "rules.rate_scaling=proportional",
             "--rounds", "2", "--per-round", "2", "--format", "json"]

@@ -13,9 +13,9 @@ lock is still held.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypedDict, TypeVar, Unpack
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from ratheal.training_data.worker import DONE, FAILED, RunTask
 __all__ = [
     "BACKENDS",
     "BatchCounts",
+    "RunOptions",
+    "RUN_OPTION_DEFAULTS",
+    "run_options",
     "check_run_options",
     "check_simulator",
     "run_into_store",
@@ -71,6 +74,61 @@ class BatchCounts:
     skipped: int
     ran_done: int
     ran_failed: int
+
+
+class RunOptions(TypedDict, total=False):
+    """How a batch of runs is executed: the keyword arguments that :func:`run_into_store`,
+    :func:`.runner.run_design` and :func:`.calibration.run_calibration` share (all optional;
+    defaults in :data:`RUN_OPTION_DEFAULTS`).
+
+    Attributes
+    ----------
+    jobs : int
+        Worker processes (loky, or the dask LocalCluster); default 1.
+    backend : {"loky", "dask"}
+        Default ``"loky"``.
+    scheduler : str or None
+        Address of a dask scheduler (``backend="dask"`` only); default None, a LocalCluster.
+    threads_per_worker : int or None
+        Math-library threads per worker; default None: ``max(1, cores // workers)``, and 1 on
+        a remote dask cluster (:func:`worker_threads`).
+    retry_failed : bool
+        Run again the runs stored as failed; default False.
+    progress : bool
+        Show a progress bar with ETA on stderr; default True.
+    """
+
+    jobs: int
+    backend: str
+    scheduler: str | None
+    threads_per_worker: int | None
+    retry_failed: bool
+    progress: bool
+
+
+#: The value of each :class:`RunOptions` key that a call does not give.
+RUN_OPTION_DEFAULTS: RunOptions = {"jobs": 1, "backend": "loky", "scheduler": None,
+                                   "threads_per_worker": None, "retry_failed": False,
+                                   "progress": True}
+
+
+def run_options(options: Mapping[str, Any]) -> RunOptions:
+    """``options`` with the defaults of the keys it lacks, checked (:func:`check_run_options`).
+
+    Raises
+    ------
+    TypeError
+        For a key that is not a :class:`RunOptions` key (as for a misspelt keyword argument).
+    InputError
+        For an invalid value.
+    """
+    unknown = sorted(set(options) - set(RUN_OPTION_DEFAULTS))
+    if unknown:
+        raise TypeError(f"unexpected run option(s): {', '.join(unknown)}")
+    full: RunOptions = {**RUN_OPTION_DEFAULTS, **options}
+    check_run_options(full["jobs"], full["backend"], full["scheduler"],
+                      full["threads_per_worker"])
+    return full
 
 
 def check_run_options(
@@ -187,14 +245,9 @@ def run_into_store(
     finish: Callable[[BatchCounts], T],
     simulator: str | Simulator = DEFAULT_SIMULATOR,
     *,
-    jobs: int = 1,
-    backend: str = "loky",
-    scheduler: str | None = None,
-    threads_per_worker: int | None = None,
-    retry_failed: bool = False,
-    progress: bool = True,
     label: str = "runs",
     spread: bool = False,
+    **options: Unpack[RunOptions],
 ) -> tuple[BatchCounts, T]:
     """Run every run of ``runs`` not stored yet into ``store``; then call ``finish``.
 
@@ -209,15 +262,13 @@ def run_into_store(
         its return value is returned.
     simulator : str or callable
         ``f(scenario, settings) -> HealingResult`` by dotted name or as an importable callable.
-    jobs, backend, scheduler, threads_per_worker
-        Workers, ``"loky"`` or ``"dask"``, a dask scheduler address, math-library threads per
-        worker (see :func:`worker_threads`); checked by :func:`check_run_options`.
-    retry_failed : bool
-        Run again the runs stored as failed.
-    progress : bool
-        Show a progress bar with ETA on stderr, labelled ``label``.
+    label : str
+        Label of the progress bar.
     spread : bool
         Start the runs in :func:`spread_order` instead of the given order.
+    **options : RunOptions
+        ``jobs``, ``backend``, ``scheduler``, ``threads_per_worker``, ``retry_failed``,
+        ``progress`` (:class:`RunOptions`); checked by :func:`run_options`.
 
     Returns
     -------
@@ -232,24 +283,26 @@ def run_into_store(
         process (:class:`~.runs.StoreBusyError`), or a worker process died (what finished is
         stored; run again to resume).
     """
-    check_run_options(jobs, backend, scheduler, threads_per_worker)
+    opts = run_options(options)
     check_simulator(simulator)
     name = simulator_name(simulator)
     revision = code_revision()
     with store.lock():
         store.remove_stale_temporaries()
-        todo = _todo(runs, store.read_many(run[0] for run in runs), retry_failed, spread)
-        workers, threads = worker_threads(jobs, len(todo), backend, scheduler, threads_per_worker)
+        todo = _todo(runs, store.read_many(run[0] for run in runs), opts["retry_failed"],
+                     spread)
+        workers, threads = worker_threads(opts["jobs"], len(todo), opts["backend"],
+                                          opts["scheduler"], opts["threads_per_worker"])
         tasks = [RunTask(key, scenario, settings, simulator, name, model_version(settings),
                          revision, threads)
                  for key, scenario, settings in todo]
         skipped = len(runs) - len(tasks)
-        bar = Progress(len(runs), skipped=skipped, label=label, enabled=progress)
+        bar = Progress(len(runs), skipped=skipped, label=label, enabled=opts["progress"])
         pending = {task.run_key for task in tasks}
         ran = {DONE: 0, FAILED: 0}
         try:
             if tasks:
-                results = _execute(tasks, backend, workers, threads, scheduler)
+                results = _execute(tasks, opts["backend"], workers, threads, opts["scheduler"])
                 with contextlib.closing(results):
                     for record in results:
                         if record.get("run_key") not in pending:

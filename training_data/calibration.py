@@ -17,8 +17,8 @@ same with any targets file (:mod:`.targets`):
    simulated and target Kc at the target days, weights 1/SD (:func:`~.targets.target_weights`);
 4. the ranking (CSV) and the best design (JSON) are written (:mod:`.calibration_output`).
 
-The search space and the scoring live in :mod:`.thresholds` and :mod:`.calibration_output`;
-their names are importable from here as well.
+The search space lives in :mod:`.thresholds`, the scoring and the output files in
+:mod:`.calibration_output`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
@@ -40,15 +40,14 @@ from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash
 from ratheal.training_data.batch import (
     BatchCounts,
-    check_run_options,
+    RunOptions,
     run_into_store,
+    run_options,
     worker_threads,
 )
 from ratheal.training_data.calibration_output import (
     CalibrationResult,
-    DesignScore,
     rank,
-    score_curves,
     write_outputs,
 )
 from ratheal.training_data.provenance import code_revision, model_version, run_key
@@ -61,34 +60,17 @@ from ratheal.training_data.simulators import (
 )
 from ratheal.training_data.targets import TargetSet
 from ratheal.training_data.thresholds import (
-    DEFAULT_RANGES,
     DEFAULT_SEED,
-    PAPER_VALUES,
-    SHEEP_VALUES,
     THRESHOLDS,
     check_ranges,
     design_settings,
     design_variables,
-    parse_ranges,
     threshold_designs,
 )
 from ratheal.training_data.worker import DONE, RunTask
 
 __all__ = [
-    "THRESHOLDS",
-    "PAPER_VALUES",
-    "SHEEP_VALUES",
-    "DEFAULT_RANGES",
-    "DEFAULT_SEED",
     "CALIBRATION_STORE_ENV_VAR",
-    "DesignScore",
-    "CalibrationResult",
-    "check_ranges",
-    "parse_ranges",
-    "threshold_designs",
-    "design_settings",
-    "design_variables",
-    "score_curves",
     "simulated_targets",
     "default_calibration_store",
     "run_calibration",
@@ -217,15 +199,10 @@ def run_calibration(
     settings: ModelSettings | None = None,
     store_dir: str | os.PathLike[str] | None = None,
     out_dir: str | os.PathLike[str] | None = None,
-    jobs: int = 1,
-    backend: str = "loky",
-    scheduler: str | None = None,
     simulator: str | Simulator = DEFAULT_SIMULATOR,
     *,
-    retry_failed: bool = False,
-    threads_per_worker: int | None = None,
-    progress: bool = True,
     designs: Sequence[Mapping[str, float]] | None = None,
+    **options: Unpack[RunOptions],
 ) -> CalibrationResult:
     """Simulate every threshold design for the target scenarios, score and rank the designs.
 
@@ -253,8 +230,10 @@ def run_calibration(
         Where ``ranking.csv``, ``best.json`` and ``designs.csv`` go; default
         ``STORE/calibration/<tag>`` (the tag names size, seed and a hash of targets, ranges and
         settings).
-    jobs, backend, scheduler, simulator, threads_per_worker, retry_failed, progress
-        As for :func:`~.runner.run_design` (default simulator: the FE model).
+    simulator : str or callable
+        As for :func:`~.runner.run_design` (default: the FE model).
+    **options : RunOptions
+        How the runs are executed, as for :func:`~.runner.run_design`.
 
     Returns
     -------
@@ -269,7 +248,7 @@ def run_calibration(
         are stored, and the ranking of what is stored is written; run again to resume).
     """
     t_start = time.perf_counter()
-    check_run_options(jobs, backend, scheduler, threads_per_worker)
+    opts = run_options(options)
     bounds = check_ranges(ranges or {})
     base = settings if settings is not None else ModelSettings(days=max(1, targets.last_day))
     if base.days < targets.last_day:
@@ -303,9 +282,5 @@ def run_calibration(
 
     runs = [(keys[i][j], scenario, design_runs[i])
             for i in range(len(designs)) for j, scenario in enumerate(targets.scenarios)]
-    _, result = run_into_store(
-        store, runs, finish, simulator, jobs=jobs, backend=backend, scheduler=scheduler,
-        threads_per_worker=threads_per_worker, retry_failed=retry_failed, progress=progress,
-        label=f"calibrate {tag}",
-    )
+    _, result = run_into_store(store, runs, finish, simulator, label=f"calibrate {tag}", **opts)
     return result

@@ -15,9 +15,9 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Unpack
 
 import numpy as np
 
@@ -27,8 +27,9 @@ from ratheal.fe_core.settings import ModelSettings
 from ratheal.training_data.batch import (
     BACKENDS,
     BatchCounts,
-    check_run_options,
+    RunOptions,
     run_into_store,
+    run_options,
 )
 from ratheal.training_data.designs import Design, resolve_design
 from ratheal.training_data.provenance import model_version, run_key
@@ -97,24 +98,18 @@ class GridStatus:
 
 
 @dataclass(frozen=True)
-class RunSummary:
-    """What one :func:`run_design` call did.
+class RunSummary(BatchCounts):
+    """What one :func:`run_design` call did: the counts of its batch (:class:`~.batch.BatchCounts`:
+    ``total``, ``skipped``, ``ran_done``, ``ran_failed``), the store after it, its wall time.
 
     Attributes
     ----------
     status : GridStatus
         The store after the call.
-    skipped : int
-        Runs already stored (done, or failed without ``retry_failed``) and not run again.
-    ran_done, ran_failed : int
-        Runs finished by this call, by outcome.
     wall_seconds : float
     """
 
     status: GridStatus
-    skipped: int
-    ran_done: int
-    ran_failed: int
     wall_seconds: float
 
 
@@ -208,15 +203,10 @@ def run_design(
     design: DesignLike,
     settings: ModelSettings | None = None,
     store_dir: str | os.PathLike[str] | None = None,
-    jobs: int = 1,
-    backend: str = "loky",
-    scheduler: str | None = None,
     simulator: str | Simulator = DEFAULT_SIMULATOR,
     *,
-    retry_failed: bool = False,
-    threads_per_worker: int | None = None,
-    progress: bool = True,
     write_table: bool = True,
+    **options: Unpack[RunOptions],
 ) -> RunSummary:
     """Run every scenario of ``design`` that is not stored yet; store each run as it finishes.
 
@@ -227,23 +217,14 @@ def run_design(
         Default ``ModelSettings()``.
     store_dir : path-like, optional
         Store folder (``runs/`` and ``data/``); default :func:`~.store.default_store_dir`.
-    jobs : int
-        Worker processes (loky, or the dask LocalCluster).
-    backend : {"loky", "dask"}
-    scheduler : str, optional
-        Address of a dask scheduler (``backend="dask"`` only); default: a LocalCluster.
     simulator : str or callable
         ``f(scenario, settings) -> HealingResult``, by dotted name or as an importable
         callable; default: the FE simulator ``ratheal.fe_core.simulate``.
-    retry_failed : bool
-        Run again the runs stored as failed.
-    threads_per_worker : int, optional
-        Math-library threads per worker; default ``max(1, cores // workers)``, and 1 on a
-        remote dask cluster.
-    progress : bool
-        Show a progress bar with ETA on stderr.
     write_table : bool
         Rewrite the design's table and provenance at the end (if any of its runs is stored).
+    **options : RunOptions
+        ``jobs``, ``backend``, ``scheduler``, ``threads_per_worker``, ``retry_failed``,
+        ``progress`` (:class:`~.batch.RunOptions`).
 
     Returns
     -------
@@ -265,7 +246,7 @@ def run_design(
     ... )
     """
     t_start = time.perf_counter()
-    check_run_options(jobs, backend, scheduler, threads_per_worker)
+    opts = run_options(options)
     design = as_design(design)
     settings = settings if settings is not None else ModelSettings()
     keys = design_keys(design, settings, simulator)
@@ -280,15 +261,7 @@ def run_design(
 
     runs = [(key, scenario, settings) for key, scenario in zip(keys, design.scenarios,
                                                                  strict=True)]
-    counts, status = run_into_store(
-        store, runs, finish, simulator, jobs=jobs, backend=backend, scheduler=scheduler,
-        threads_per_worker=threads_per_worker, retry_failed=retry_failed, progress=progress,
-        label=f"grid {design.name}", spread=True,
-    )
-    return RunSummary(
-        status=status,
-        skipped=counts.skipped,
-        ran_done=counts.ran_done,
-        ran_failed=counts.ran_failed,
-        wall_seconds=time.perf_counter() - t_start,
-    )
+    counts, status = run_into_store(store, runs, finish, simulator, label=f"grid {design.name}",
+                                    spread=True, **opts)
+    return RunSummary(**asdict(counts), status=status,
+                      wall_seconds=time.perf_counter() - t_start)

@@ -199,12 +199,9 @@ def run_guided_calibration(
     """
     import dataclasses
 
-    from ratheal.training_data.calibration import (
-        DONE,
-        check_ranges,
-        run_calibration,
-        threshold_designs,
-    )
+    from ratheal.training_data.calibration import run_calibration
+    from ratheal.training_data.thresholds import check_ranges, threshold_designs
+    from ratheal.training_data.worker import DONE
 
     if not isinstance(rounds, int) or rounds < 0:
         raise InputError(f"rounds must be an integer >= 0, got {rounds!r}")
