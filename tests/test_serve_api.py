@@ -218,10 +218,20 @@ def test_post_ten_thousand_scenarios(server):
 
 def test_a_repeated_query_is_answered_from_the_cache_with_the_same_bytes(server):
     path = "/v1/predict?bodyweight=321&kax=45&gap=0.75&days=0:84:2"
-    _, _, before = get_json(server, "/v1/health")
-    first, second = fetch(server.url + path), fetch(server.url + path)
-    _, _, after = get_json(server, "/v1/health")
-    assert first[0] == second[0] == 200 and first[2] == second[2]
+    # one keep-alive connection: one worker process, whose cache and counts /v1/health shows
+    connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+
+    def get(url: str) -> tuple[int, bytes]:
+        connection.request("GET", url)
+        response = connection.getresponse()
+        return response.status, response.read()
+
+    before = json.loads(get("/v1/health")[1])
+    first, second = get(path), get(path)
+    after = json.loads(get("/v1/health")[1])
+    connection.close()
+    assert before["pid"] == after["pid"]
+    assert first[0] == second[0] == 200 and first[1] == second[1]
     assert after["cache"]["hits"] == before["cache"]["hits"] + 1
     assert after["cache"]["misses"] == before["cache"]["misses"] + 1
 
