@@ -52,6 +52,7 @@ class Target:
     Attributes
     ----------
     scenario : Scenario
+        The scenario the measurement is of (bodyweight, fixator stiffness, gap).
     day : float
         Healing day of the measurement (≥ 0).
     kc_mean : float or None

@@ -62,8 +62,12 @@ class RunTask:
     Attributes
     ----------
     run_key : str
+        The run's key in the store (:func:`~.provenance.run_key` of scenario, settings and
+        model version).
     scenario : Scenario
+        The scenario to simulate.
     settings : ModelSettings
+        The FE settings to simulate it with.
     simulator : str or callable
         Dotted name (resolved in the worker) or a callable importable by reference.
     simulator_name : str

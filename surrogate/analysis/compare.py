@@ -59,8 +59,11 @@ class StudyResult:
     Attributes
     ----------
     study : str
+        Who measured it (the ``study`` column, e.g. an author and year).
     bodyweight_g, kax_n_per_mm, gap_mm, day : float
+        The scenario and the healing day of the measurement.
     statistic : {"mean_sd", "median_iqr"}
+        How the result is given: mean ± SD, or median and quartiles.
     center : float
         Mean or median Kc, % of intact.
     low, high : float
@@ -228,6 +231,7 @@ def compare_studies(
     Parameters
     ----------
     studies : list of StudyResult
+        The published results, e.g. from :func:`read_studies`.
     model : SurrogateModel or path, optional
         Default: the shipped model.
     scatter_percent : float
