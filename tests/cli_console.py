@@ -1,6 +1,6 @@
-"""The real console entry point (``ratheal.cli.app.main``) in the test's process, and the check
-every bad-input test of the CLI makes: exit code 2, nothing on stdout, one ``error:`` line on
-stderr that carries the message."""
+"""The real console entry point (``ratheal.cli.app.main``) in the test's process, the check
+every bad-input test of the CLI makes (exit code 2, nothing on stdout, one ``error:`` line on
+stderr that carries the message), and the bad execution options that several commands share."""
 
 from __future__ import annotations
 
@@ -10,6 +10,15 @@ from collections.abc import Iterable
 import pytest
 
 import ratheal.cli.app as app_module
+
+#: Bad values of the execution options that ``grid run`` and ``calibrate`` share, each with the
+#: message it must give (each command's own options are tested beside it).
+BAD_RUN_OPTIONS = [
+    (["--backend", "spark"], "--backend must be one of loky, dask"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --backend dask"),
+    (["--resolution", "ultra"], "--resolution must be one of"),
+    (["--jobs", "0"], "--jobs must be >= 1"),
+]
 
 
 def console(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:

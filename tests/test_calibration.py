@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_console import assert_input_error, console
+from cli_console import BAD_RUN_OPTIONS, assert_input_error, console
 from typer.testing import CliRunner
 
 import ratheal.cli.app as app_module
@@ -260,9 +260,8 @@ def test_calibrate_command(tmp_path):
     [
         (["--designs", "0"], "--designs must be >= 1"),
         (["--days", "5"], "--days 5 ends before the last target day 35"),
-        (["--resolution", "huge"], "--resolution must be one of"),
         (["--ranges", "ev_cart_high=a"], "--ranges: cannot read"),
-        (["--backend", "mpi"], "--backend must be one of loky, dask"),
+        *BAD_RUN_OPTIONS,
     ],
 )
 def test_calibrate_bad_usage_is_an_input_error(extra, message, tmp_path, monkeypatch, capsys):

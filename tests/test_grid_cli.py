@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from cli_console import assert_input_error
+from cli_console import BAD_RUN_OPTIONS, assert_input_error
 from typer.testing import CliRunner
 
 from ratheal.cli import app as app_module
@@ -128,13 +128,7 @@ def test_missing_column_exits_2(monkeypatch, capsys, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("args", "expected"),
-    [
-        (["--backend", "spark"], "--backend must be one of loky, dask"),
-        (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler needs --backend dask"),
-        (["--resolution", "ultra"], "--resolution must be one of"),
-        (["--jobs", "0"], "--jobs must be >= 1"),
-        (["--design", "trian"], "--design must be one of train, validation"),
-    ],
+    [*BAD_RUN_OPTIONS, (["--design", "trian"], "--design must be one of train, validation")],
 )
 def test_bad_options_exit_2(monkeypatch, capsys, tmp_path, args, expected) -> None:
     code, out, err = _main(monkeypatch, capsys, "grid", "run", "--store", str(tmp_path / "s"),
