@@ -13,15 +13,8 @@ import typer
 
 from ratheal.cli.app import app
 from ratheal.cli.inputs import load_surrogate, parse_days, required_positive
-from ratheal.cli.options import (
-    BodyweightOpt,
-    CurveDaysOpt,
-    FormatOpt,
-    GapOpt,
-    KaxOpt,
-    ModelDirOpt,
-    ModelOpt,
-)
+from ratheal.cli.option_groups import ScenarioOptions, option_group
+from ratheal.cli.options import CurveDaysOpt, FormatOpt, ModelDirOpt, ModelOpt
 from ratheal.cli.output import emit_csv, emit_json, emit_text, fmt, model_line, note, warn, warn_all
 
 # parse_days, required_positive, ModelDirOpt and write_prediction_csv are used by the service
@@ -169,10 +162,9 @@ def _plot(p: Any, path: Path, verify: dict[str, Any] | None) -> Path:
 
 
 @app.command("predict")
+@option_group("scenario", ScenarioOptions)
 def predict_command(
-    bodyweight: BodyweightOpt = None,
-    kax: KaxOpt = None,
-    gap: GapOpt = None,
+    scenario: ScenarioOptions,
     days: CurveDaysOpt = None,
     output_format: FormatOpt = "table",
     plot: Annotated[Path | None, typer.Option(
@@ -192,9 +184,7 @@ def predict_command(
 
     Example: ratheal predict --bodyweight 400 --kax 50 --gap 1 --format json
     """
-    bw = required_positive("--bodyweight", bodyweight)
-    k = required_positive("--kax", kax)
-    g = required_positive("--gap", gap)
+    bw, k, g = scenario.values()
     day_list = parse_days(days) if days is not None else None
 
     from ratheal.surrogate.query.prediction import predict

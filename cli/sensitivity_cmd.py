@@ -15,18 +15,9 @@ from ratheal.cli.inputs import (
     load_surrogate,
     number,
     parse_days,
-    required_positive,
 )
-from ratheal.cli.options import (
-    BodyweightOpt,
-    CurveDaysOpt,
-    FormatOpt,
-    GapOpt,
-    KaxOpt,
-    ModelDirOpt,
-    ModelOpt,
-    PlotOpt,
-)
+from ratheal.cli.option_groups import ScenarioOptions, option_group
+from ratheal.cli.options import CurveDaysOpt, FormatOpt, ModelDirOpt, ModelOpt, PlotOpt
 from ratheal.cli.output import emit_csv, emit_json, emit_text, fmt, model_line, note, warn_all
 
 __all__ = ["sensitivity_command", "sensitivity_lines", "CURVE_COLUMNS"]
@@ -80,10 +71,9 @@ def sensitivity_lines(r: Any, days_given: bool) -> list[str]:
 
 
 @app.command("sensitivity")
+@option_group("scenario", ScenarioOptions)
 def sensitivity_command(
-    bodyweight: BodyweightOpt = None,
-    kax: KaxOpt = None,
-    gap: GapOpt = None,
+    scenario: ScenarioOptions,
     sd_bodyweight: Annotated[str | None, typer.Option(
         "--sd-bodyweight", metavar="G",
         help="SD of the bodyweight (default 25 g, the paper's).")] = None,
@@ -111,9 +101,7 @@ def sensitivity_command(
     from ratheal.fe_core.errors import InputError
     from ratheal.surrogate.analysis.sensitivity import PAPER_INPUT_SDS, sensitivity
 
-    bw = required_positive("--bodyweight", bodyweight)
-    k = required_positive("--kax", kax)
-    g = required_positive("--gap", gap)
+    bw, k, g = scenario.values()
     sds = [number(opt, value, PAPER_INPUT_SDS[name]) for opt, value, name in (
         ("--sd-bodyweight", sd_bodyweight, "bodyweight_g"), ("--sd-gap", sd_gap, "gap_mm"),
         ("--sd-offset", sd_offset, "offset_mm"))]
