@@ -9,7 +9,8 @@ from typing import Any
 
 from ratheal.fe_core.errors import InputError, require_finite, require_positive
 
-__all__ = ["MAX_DAYS", "PLOT_SUFFIXES", "required_positive", "number", "at_least",
+__all__ = ["MAX_DAYS", "PLOT_SUFFIXES", "required_positive", "scenario_values", "number",
+           "at_least",
            "parse_days", "parse_positive_list", "check_output_path", "load_surrogate",
            "model_settings", "check_parallel"]
 
@@ -24,6 +25,14 @@ def required_positive(option: str, value: str | None) -> float:
     if value is None:
         raise InputError(f"{option} is required")
     return require_positive(option, value)
+
+
+def scenario_values(bodyweight: str | None, kax: str | None,
+                    gap: str | None) -> tuple[float, float, float]:
+    """(bodyweight g, Kax N/mm, gap mm) from the text of ``--bodyweight``, ``--kax`` and
+    ``--gap``, each required and > 0 (checked in that order)."""
+    return (required_positive("--bodyweight", bodyweight), required_positive("--kax", kax),
+            required_positive("--gap", gap))
 
 
 def number(option: str, value: str | None, default: float) -> float:

@@ -16,7 +16,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any, TypeVar, get_type_hints
 
-from ratheal.cli.inputs import required_positive
+from ratheal.cli.inputs import scenario_values
 from ratheal.cli.options import BodyweightOpt, GapOpt, KaxOpt
 
 __all__ = ["option_group", "ScenarioOptions"]
@@ -92,5 +92,4 @@ class ScenarioOptions:
         InputError
             Naming the option that is missing or not a number > 0.
         """
-        return (required_positive("--bodyweight", self.bodyweight),
-                required_positive("--kax", self.kax), required_positive("--gap", self.gap))
+        return scenario_values(self.bodyweight, self.kax, self.gap)

@@ -15,7 +15,7 @@ from typing import Any
 
 import orjson
 
-from ratheal.cli.predict_cmd import write_prediction_csv
+from ratheal.cli.predict_answer import write_prediction_csv
 from ratheal.cli.serve.holder import Served
 from ratheal.cli.serve.validation import Batch, Query
 from ratheal.surrogate.query.prediction import Prediction, json_ready, predict
