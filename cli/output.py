@@ -7,7 +7,6 @@ added to), ``csv`` one header line and one line per row of the command's natural
 go to stdout; progress, notes and warnings go to stderr.
 """
 
-import csv
 import json
 import math
 import sys
@@ -100,6 +99,8 @@ def emit_csv(header: Sequence[str], rows: Iterable[Sequence[Any]],
     With ``float_spec`` (``".4f"``), floats are written in that format (``–`` if not finite)
     and every other value as Python writes it; else as JSON would (``true``, ``1.5e-07``).
     """
+    import csv  # here: a JSON or table answer does not need it
+
     writer = csv.writer(sys.stdout if stream is None else stream, lineterminator="\n")
     writer.writerow(list(header))
     for row in rows:

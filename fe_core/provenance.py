@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import os
 import platform
-import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -63,6 +62,9 @@ def code_revision() -> str:
     """Git commit of the ratheal source tree ("+dirty" if its code is modified; new or changed
     tables and shipped models do not count), or $RATHEAL_REVISION, or "unknown"
     for an installed copy without git metadata."""
+    # subprocess is imported here: the query path needs only MODEL_VERSION from this module.
+    import subprocess
+
     if os.environ.get("RATHEAL_REVISION"):
         return os.environ["RATHEAL_REVISION"]
     root = Path(__file__).resolve().parents[1]
@@ -84,6 +86,8 @@ def code_is_modified(root: Path) -> bool:
     subprocess.CalledProcessError
         If ``root`` is not a git work tree.
     """
+    import subprocess
+
     changed = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
                               *_CODE_PATHS, *_DATA_PATHS],
                              capture_output=True, text=True, timeout=5, check=True).stdout

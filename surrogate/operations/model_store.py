@@ -18,8 +18,9 @@ sees either the old or the new model, never a partial one, and a process killed 
 leaves the current model untouched. When the store has no current model, the shipped model
 (``surrogate/models/surrogate.*``, read-only) is the fallback, with the id ``shipped``.
 
-This module imports only the standard library (the query path reads the pointer through it);
-:meth:`ModelStore.publish` and :meth:`ModelStore.add` use numpy through
+This module imports only the standard library (the query path reads the pointer through it,
+so what only writing needs, ``shutil``, ``socket`` and ``uuid``, is imported by the functions
+that write); :meth:`ModelStore.publish` and :meth:`ModelStore.add` use numpy through
 :mod:`ratheal.surrogate.query.artifact`.
 """
 
@@ -30,9 +31,6 @@ import fcntl
 import functools
 import json
 import os
-import shutil
-import socket
-import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -349,6 +347,8 @@ class ModelStore:
         The files are written into ``models/.incoming-*``, flushed, and the folder renamed to
         its id: the model appears whole or not at all.
         """
+        import uuid
+
         from ratheal.surrogate.query.artifact import load_model, save_model
 
         self.models_dir.mkdir(parents=True, exist_ok=True)
@@ -380,6 +380,8 @@ class ModelStore:
 
     def remove_incoming(self) -> int:
         """Delete folders and pointer temporaries left by killed writers (hold :meth:`lock`)."""
+        import shutil
+
         removed = 0
         if self.models_dir.is_dir():
             for folder in self.models_dir.glob(".incoming-*"):
@@ -403,6 +405,8 @@ class ModelStore:
         StoreBusyError
             If another process holds it.
         """
+        import socket
+
         self.root.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
