@@ -17,9 +17,12 @@ surrogate's query path, and imports nothing but numpy.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only (numpy.typing costs the query path ~1 ms)
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "HEALED_LEVEL_PERCENT",
@@ -148,6 +151,9 @@ def first_crossing(days: ArrayLike, curves: ArrayLike, level: float) -> np.ndarr
     curves = np.asarray(curves, dtype=float)
     single = curves.ndim == 1
     curves = np.atleast_2d(curves)
+    if curves.shape[0] == 1:  # one curve (a single query): the same arithmetic in Python floats
+        t = _first_crossing_one(days, curves[0], level)
+        return np.float64(t) if single else np.array([t])
     above = curves >= level
     has = above.any(axis=1)
     i = np.argmax(above, axis=1)
@@ -159,3 +165,16 @@ def first_crossing(days: ArrayLike, curves: ArrayLike, level: float) -> np.ndarr
     t = days[i0] + frac * (days[i] - days[i0])
     t = np.where(has, t, np.nan)
     return t[0] if single else t
+
+
+def _first_crossing_one(days: np.ndarray, curve: np.ndarray, level: float) -> float:
+    """:func:`first_crossing` of one curve: the same operations on the same float64 values
+    (IEEE arithmetic, so the same result), without the array bookkeeping of many curves."""
+    above = curve >= level
+    if not above.any():
+        return math.nan
+    i = int(np.argmax(above))
+    if i == 0:
+        return float(days[0]) + 0.0  # days[0] + 0·(days[0] − days[0]), as for many curves
+    d0, d1, k0, k1 = float(days[i - 1]), float(days[i]), float(curve[i - 1]), float(curve[i])
+    return d0 + (level - k0) / (k1 - k0) * (d1 - d0)
