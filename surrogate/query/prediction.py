@@ -161,6 +161,27 @@ def _positive_array(name: str, value: Any) -> tuple[np.ndarray, bool]:
     return arr.ravel(), False
 
 
+def _input_arrays(inputs3: tuple[Any, Any, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                           bool]:
+    """The three inputs validated and broadcast to 1-D float arrays of one length, and whether
+    all three were scalars."""
+    if all(type(value) in (float, int) for value in inputs3):  # one scenario, as numbers
+        bw, kax, gap = (np.array([require_positive(name, value)])
+                        for name, value in zip(INPUT_NAMES, inputs3, strict=True))
+        return bw, kax, gap, True
+    raw = {}
+    scalar = True
+    for name, value in zip(INPUT_NAMES, inputs3, strict=True):
+        raw[name], is_scalar = _positive_array(name, value)
+        scalar &= is_scalar
+    try:
+        bw, kax, gap = np.broadcast_arrays(*(raw[name] for name in INPUT_NAMES))
+    except ValueError:
+        shapes = [raw[n].shape for n in INPUT_NAMES]
+        raise InputError(f"inputs of shapes {shapes} cannot be broadcast together") from None
+    return bw, kax, gap, scalar
+
+
 def check_days(days: Any) -> np.ndarray:
     """Validated days (1-D, finite, ≥ 0) as a float array; raises :class:`InputError`."""
     try:
@@ -197,6 +218,10 @@ def _resolve(model: SurrogateModel | str | os.PathLike | None) -> tuple[Surrogat
 
 def _range_problems(values: dict[str, np.ndarray]) -> tuple[np.ndarray, list[list[str]] | None]:
     """Scenario.py's validity check, vectorised: the mask and the first scenarios' problems."""
+    if values["bodyweight_g"].size == 1:  # one scenario: the same checks, without the arrays
+        found = [range_problem(name, values[name][0]) for name in VALIDITY_RANGE]
+        problems = [problem for problem in found if problem is not None]
+        return np.array([not problems]), ([problems] if problems else None)
     inside = inside_validity_range(values)
     if inside.all():
         return inside, None
@@ -313,19 +338,11 @@ def predict(
     ``in_validity_range`` False and a warning.
     """
     inputs3 = _scenario_inputs(bodyweight_g, kax_n_per_mm, gap_mm)
-    raw = {}
-    scalar = True
-    for name, value in zip(INPUT_NAMES, inputs3, strict=True):
-        raw[name], is_scalar = _positive_array(name, value)
-        scalar &= is_scalar
-    try:
-        bw, kax, gap = np.broadcast_arrays(*(raw[name] for name in INPUT_NAMES))
-    except ValueError:
-        shapes = [raw[n].shape for n in INPUT_NAMES]
-        raise InputError(f"inputs of shapes {shapes} cannot be broadcast together") from None
+    bw, kax, gap, scalar = _input_arrays(inputs3)
     surrogate, origin = _resolve(model)
     days_arr = surrogate.days.copy() if days is None else check_days(days)
-    inputs = np.column_stack([bw, kax, gap])
+    inputs = (np.array([[bw[0], kax[0], gap[0]]]) if bw.size == 1
+              else np.column_stack([bw, kax, gap]))
     out = surrogate.evaluate(inputs, days_arr)
 
     values = {"bodyweight_g": bw, "kax_n_per_mm": kax, "gap_mm": gap}
