@@ -5,21 +5,20 @@ See docs/CALIBRATION.md §5–§8. Heavy libraries are imported inside the comma
 """
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.inputs import at_least, check_parallel, model_settings
+from ratheal.cli.inputs import at_least, model_settings
+from ratheal.cli.option_groups import ParallelOptions, option_group
 from ratheal.cli.options import (
-    BackendOpt,
     FormatOpt,
-    JobsOpt,
     QuietOpt,
     ResolutionOpt,
     RetryFailedOpt,
-    SchedulerOpt,
     SimulatorOpt,
     choice_option,
 )
@@ -36,23 +35,6 @@ DesignsFromOpt = Annotated[Path | None, typer.Option(
     help="Run the designs of an earlier calibration's ranking.csv (best first; at "
          "most --designs of them) or designs.csv instead of a hypercube, e.g. to "
          "confirm the best ones at a finer mesh.")]
-
-RangesOpt = Annotated[list[str] | None, typer.Option(
-    "--ranges", metavar="NAME=LOW:HIGH",
-    help="Search range of a threshold in % of strain, e.g. 'ev_cart_high=-2:-0.5' or "
-         "'ed_cart_high=23' (fixed); comma-separated or repeated. Defaults bracket "
-         "the paper's and the sheep values.")]
-
-VaryOpt = Annotated[list[str] | None, typer.Option(
-    "--vary", metavar="SECTION.FIELD=LOW:HIGH",
-    help="Another calibration variable and its range, in the setting's own units, "
-         "e.g. 'load.moment_x_bw_mm=25:40', 'rules.rate_ramp_fraction=0.1:0.4', "
-         "'materials.healing_connective.youngs_modulus_mpa=0.01:0.1'; repeatable.")]
-
-SetOpt = Annotated[list[str] | None, typer.Option(
-    "--set", metavar="SECTION.FIELD=VALUE",
-    help="Change a setting of the base model, e.g. "
-         "'rules.rate_scaling=proportional'; repeatable.")]
 
 RoundsOpt = Annotated[int, typer.Option(
     "--rounds", metavar="N",
@@ -84,22 +66,69 @@ TargetsOpt = Annotated[Path | None, typer.Option(
          "gap_connective_min (required; see docs/CALIBRATION.md §5).")]
 
 
+@dataclass(frozen=True)
+class SearchSpaceOptions:
+    """``--ranges``, ``--vary`` and ``--set``: the variables a calibration searches, their
+    ranges, and the other settings it changes.
+
+    Attributes
+    ----------
+    ranges, vary, set_ : list of str or None
+        The options' items (None where not given), read by :meth:`apply`.
+    """
+
+    ranges: Annotated[list[str] | None, typer.Option(
+        "--ranges", metavar="NAME=LOW:HIGH",
+        help="Search range of a threshold in % of strain, e.g. 'ev_cart_high=-2:-0.5' or "
+             "'ed_cart_high=23' (fixed); comma-separated or repeated. Defaults bracket "
+             "the paper's and the sheep values.")] = None
+    vary: Annotated[list[str] | None, typer.Option(
+        "--vary", metavar="SECTION.FIELD=LOW:HIGH",
+        help="Another calibration variable and its range, in the setting's own units, "
+             "e.g. 'load.moment_x_bw_mm=25:40', 'rules.rate_ramp_fraction=0.1:0.4', "
+             "'materials.healing_connective.youngs_modulus_mpa=0.01:0.1'; repeatable.")] = None
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", metavar="SECTION.FIELD=VALUE",
+        help="Change a setting of the base model, e.g. "
+             "'rules.rate_scaling=proportional'; repeatable.")] = None
+
+    def apply(self, settings: Any) -> tuple[Any, dict[str, tuple[float, float]]]:
+        """``settings`` with the ``--set`` changes, and the ranges of the variables (the
+        thresholds of ``--ranges`` in fractions, the ``--vary`` settings in their units).
+
+        Raises
+        ------
+        InputError
+            For an item that cannot be read or applied.
+        """
+        from ratheal.training_data.calibration_variables import (
+            parse_assignments,
+            parse_variable_ranges,
+            with_settings,
+        )
+        from ratheal.training_data.thresholds import parse_ranges
+
+        settings = with_settings(settings, parse_assignments(settings, self.set_ or []))
+        bounds = {**parse_ranges(self.ranges),
+                  **parse_variable_ranges(settings, self.vary or [])}
+        return settings, bounds
+
+
 @app.command("calibrate")
+@option_group("parallel", ParallelOptions)
+@option_group("search", SearchSpaceOptions)
 def calibrate_command(
+    *,
     targets: TargetsOpt = None,
     designs: Annotated[int, typer.Option(
         "--designs", metavar="N",
         help="Threshold designs in the Latin hypercube (the paper used 600).")] = 600,
     designs_from: DesignsFromOpt = None,
-    jobs: JobsOpt = None,
-    backend: BackendOpt = "loky",
-    scheduler: SchedulerOpt = None,
+    parallel: ParallelOptions,
     resolution: ResolutionOpt = "default",
     days: Annotated[int | None, typer.Option(
         "--days", help="Simulated days (default: the last target day).")] = None,
-    ranges: RangesOpt = None,
-    vary: VaryOpt = None,
-    set_: SetOpt = None,
+    search: SearchSpaceOptions,
     rounds: RoundsOpt = 0,
     per_round: PerRoundOpt = 4,
     acquisition: AcquisitionOpt = "ei",
@@ -136,15 +165,14 @@ def calibrate_command(
         raise InputError("--targets is required")
     at_least("--top", top, 0)
     at_least("--designs", designs, 1)
-    check_parallel(backend, scheduler, jobs)
+    parallel.check()
     if rounds < 0 or per_round < 1:
         raise InputError("--rounds must be >= 0 and --per-round >= 1")
     if designs_from is not None and rounds:
         raise InputError("--designs-from runs the given designs: it takes no --rounds")
-    target_set, settings, bounds = _problem(targets, resolution, days, ranges, vary, set_)
-    options = dict(settings=settings, store_dir=store, out_dir=out, jobs=jobs, backend=backend,
-                   scheduler=scheduler, simulator=simulator, retry_failed=retry_failed,
-                   progress=not quiet)
+    target_set, settings, bounds = _problem(targets, resolution, days, search)
+    options = dict(settings=settings, store_dir=store, out_dir=out, simulator=simulator,
+                   **parallel.run_options(retry_failed=retry_failed, quiet=quiet))
     result = _search(target_set, designs, bounds, seed, designs_from, rounds, per_round,
                      acquisition, options)
     if output_format == "table":
@@ -164,25 +192,18 @@ def calibrate_command(
         raise RathealError("no design could be scored")
 
 
-def _problem(targets: Path, resolution: str, days: int | None, ranges: list[str] | None,
-             vary: list[str] | None, set_: list[str] | None) -> tuple[Any, Any, dict]:
+def _problem(targets: Path, resolution: str, days: int | None,
+             search: SearchSpaceOptions) -> tuple[Any, Any, dict]:
     """The targets, the base FE settings and the search ranges of the variables."""
     from ratheal.fe_core.errors import InputError
-    from ratheal.training_data.calibration_variables import (
-        parse_assignments,
-        parse_variable_ranges,
-        with_settings,
-    )
     from ratheal.training_data.targets import read_targets
-    from ratheal.training_data.thresholds import parse_ranges
 
     target_set = read_targets(targets)
     last_day = target_set.last_day
     if days is not None and days < max(1, last_day):
         raise InputError(f"--days {days} ends before the last target day {last_day}")
-    settings = model_settings(resolution, max(1, last_day if days is None else days))
-    settings = with_settings(settings, parse_assignments(settings, set_ or []))
-    bounds = {**parse_ranges(ranges), **parse_variable_ranges(settings, vary or [])}
+    settings, bounds = search.apply(
+        model_settings(resolution, max(1, last_day if days is None else days)))
     return target_set, settings, bounds
 
 
@@ -190,14 +211,11 @@ def _search(target_set: Any, designs: int, bounds: dict, seed: int | None,
             designs_from: Path | None, rounds: int, per_round: int, acquisition: str,
             options: dict[str, Any]) -> Any:
     """Run the designs: those of --designs-from, a hypercube, or a hypercube and rounds."""
-    from joblib import cpu_count
-
     from ratheal.training_data.calibration import run_calibration
     from ratheal.training_data.simulators import DEFAULT_SIMULATOR
     from ratheal.training_data.thresholds import DEFAULT_SEED
 
-    options = options | {"jobs": options["jobs"] or cpu_count(),
-                         "simulator": options["simulator"] or DEFAULT_SIMULATOR}
+    options = options | {"simulator": options["simulator"] or DEFAULT_SIMULATOR}
     chosen_seed = DEFAULT_SEED if seed is None else seed
     if designs_from is not None:
         from ratheal.training_data.calibration_output import read_designs

@@ -14,12 +14,14 @@ import dataclasses
 import functools
 import inspect
 from collections.abc import Callable
-from typing import Any, TypeVar, get_type_hints
+from typing import Annotated, Any, TypeVar, get_type_hints
 
-from ratheal.cli.inputs import scenario_values
-from ratheal.cli.options import BodyweightOpt, GapOpt, KaxOpt
+import typer
 
-__all__ = ["option_group", "ScenarioOptions"]
+from ratheal.cli.inputs import check_parallel, scenario_values
+from ratheal.cli.options import BackendOpt, BodyweightOpt, GapOpt, KaxOpt, SchedulerOpt
+
+__all__ = ["option_group", "ScenarioOptions", "ParallelOptions"]
 
 Command = TypeVar("Command", bound=Callable[..., Any])
 
@@ -93,3 +95,40 @@ class ScenarioOptions:
             Naming the option that is missing or not a number > 0.
         """
         return scenario_values(self.bodyweight, self.kax, self.gap)
+
+
+@dataclasses.dataclass(frozen=True)
+class ParallelOptions:
+    """``--jobs``, ``--backend`` and ``--scheduler``: where the FE runs of a batch run.
+
+    Attributes
+    ----------
+    jobs : int or None
+        Worker processes (None: the number of cores).
+    backend : {"loky", "dask"}
+    scheduler : str or None
+        Address of a dask scheduler (None: a LocalCluster of ``jobs`` processes).
+    """
+
+    jobs: Annotated[int | None, typer.Option(
+        "--jobs", "-j",
+        help="Worker processes (default: the number of cores; with --scheduler the "
+             "cluster's size rules).")] = None
+    backend: BackendOpt = "loky"
+    scheduler: SchedulerOpt = None
+
+    def check(self) -> None:
+        """Raise :class:`InputError` for ``--scheduler`` without ``--backend dask`` or
+        ``--jobs`` < 1 (before anything runs)."""
+        check_parallel(self.backend, self.scheduler, self.jobs)
+
+    def run_options(self, *, retry_failed: bool, quiet: bool) -> dict[str, Any]:
+        """The :class:`~ratheal.training_data.batch.RunOptions` of these options (``jobs``
+        resolved to the number of cores when not given), with ``retry_failed`` and the
+        progress bar unless ``quiet``."""
+        from joblib import cpu_count
+
+        self.check()
+        return {"jobs": self.jobs if self.jobs is not None else cpu_count(),
+                "backend": self.backend, "scheduler": self.scheduler,
+                "retry_failed": retry_failed, "progress": not quiet}

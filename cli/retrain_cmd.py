@@ -17,6 +17,7 @@ from ratheal.cli.options import (
     ModelDirOpt,
     QuietOpt,
     ResolutionOpt,
+    SimDaysOpt,
     SimulatorOpt,
     TrainingTablesOpt,
     ValidationTableOpt,
@@ -97,8 +98,7 @@ def retrain_command(
              "next retrain.")] = None,
     jobs: JobsOpt = None,
     resolution: ResolutionOpt = "default",
-    days: Annotated[int | None, typer.Option(
-        "--days", help="Simulated days of the new runs (default 84).")] = None,
+    days: SimDaysOpt = None,
     data: TrainingTablesOpt = None,
     validation: ValidationTableOpt = None,
     model_dir: ModelDirOpt = None,
