@@ -4,28 +4,28 @@ Heavy libraries (numpy, scipy, pandas, joblib, dask, matplotlib) are imported in
 command functions so that ``ratheal --help`` stays fast.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.inputs import check_output_path, check_parallel, model_settings
+from ratheal.cli.inputs import check_output_path, model_settings
+from ratheal.cli.option_groups import ParallelOptions, option_group
 from ratheal.cli.options import (
-    BackendOpt,
     FormatOpt,
     ModelVersionOpt,
     QuietOpt,
     ResolutionOpt,
     RetryFailedOpt,
-    SchedulerOpt,
     SimDaysOpt,
     SimulatorOpt,
     ThresholdsOpt,
 )
 from ratheal.cli.output import emit_csv, emit_json, emit_record_csv, emit_text, warn
 
-__all__ = ["grid_app", "run", "status", "report", "designs"]
+__all__ = ["grid_app", "run", "status", "report", "designs", "RunSelection"]
 
 grid_app = typer.Typer(
     name="grid",
@@ -44,6 +44,33 @@ StoreOpt = Annotated[Path | None, typer.Option(
     "--store",
     help="Store folder (runs/ and data/); default $RATHEAL_GRID_STORE or the "
          "package's training_data/ folder.")]
+
+
+@dataclass(frozen=True)
+class RunSelection:
+    """``--resolution``, ``--days``, ``--thresholds``, ``--model-version`` and ``--store``: the
+    FE settings of a design's runs and the store that holds them (``grid run``, ``status``,
+    ``report``).
+
+    Attributes
+    ----------
+    resolution : str
+        Mesh resolution.
+    days, thresholds, model_version
+        Simulated days, tissue-rule preset and FE model version; None: the defaults.
+    store : Path or None
+        Store folder; None: ``$RATHEAL_GRID_STORE`` or the package's ``training_data/``.
+    """
+
+    resolution: ResolutionOpt = "default"
+    days: SimDaysOpt = None
+    thresholds: ThresholdsOpt = None
+    model_version: ModelVersionOpt = None
+    store: StoreOpt = None
+
+    def settings(self) -> Any:
+        """The FE settings of the runs (:func:`~ratheal.cli.inputs.model_settings`)."""
+        return model_settings(self.resolution, self.days, self.thresholds, self.model_version)
 
 
 def _refuse_other_settings_in_package_store(store: Path | None, settings: Any,
@@ -86,19 +113,13 @@ def _run_record(summary: Any) -> dict[str, Any]:
 
 
 @grid_app.command("run")
+@option_group("parallel", ParallelOptions)
+@option_group("selection", RunSelection)
 def run(
+    *,
     design: DesignOpt = "train",
-    jobs: Annotated[int | None, typer.Option(
-        "--jobs", "-j",
-        help="Worker processes (default: the number of cores; with --scheduler the "
-             "cluster's size rules).")] = None,
-    backend: BackendOpt = "loky",
-    scheduler: SchedulerOpt = None,
-    resolution: ResolutionOpt = "default",
-    days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = None,
-    model_version: ModelVersionOpt = None,
-    store: StoreOpt = None,
+    parallel: ParallelOptions,
+    selection: RunSelection,
     retry_failed: RetryFailedOpt = False,
     quiet: QuietOpt = False,
     output_format: FormatOpt = "table",
@@ -116,19 +137,15 @@ def run(
 
     Example: ratheal grid run --design validation --jobs 2 --resolution coarse
     """
-    from joblib import cpu_count
-
     from ratheal.training_data.designs import resolve_design
     from ratheal.training_data.runner import run_design
 
-    check_parallel(backend, scheduler, jobs)
-    settings = model_settings(resolution, days, thresholds, model_version)
-    _refuse_other_settings_in_package_store(store, settings, simulator)
-    summary = run_design(
-        resolve_design(design), settings, store_dir=store,
-        jobs=jobs if jobs is not None else cpu_count(), backend=backend, scheduler=scheduler,
-        simulator=_simulator(simulator), retry_failed=retry_failed, progress=not quiet,
-    )
+    parallel.check()
+    settings = selection.settings()
+    _refuse_other_settings_in_package_store(selection.store, settings, simulator)
+    summary = run_design(resolve_design(design), settings, store_dir=selection.store,
+                         simulator=_simulator(simulator),
+                         **parallel.run_options(retry_failed=retry_failed, quiet=quiet))
     state = summary.status
     if output_format == "json":
         emit_json(_run_record(summary))
@@ -167,13 +184,11 @@ def status_lines(state: Any) -> list[str]:
 
 
 @grid_app.command("status")
+@option_group("selection", RunSelection)
 def status(
+    *,
     design: DesignOpt = "train",
-    resolution: ResolutionOpt = "default",
-    days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = None,
-    model_version: ModelVersionOpt = None,
-    store: StoreOpt = None,
+    selection: RunSelection,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
 ) -> None:
@@ -184,8 +199,8 @@ def status(
     from ratheal.training_data.designs import resolve_design
     from ratheal.training_data.runner import grid_status
 
-    settings = model_settings(resolution, days, thresholds, model_version)
-    state = grid_status(resolve_design(design), settings, store, _simulator(simulator))
+    state = grid_status(resolve_design(design), selection.settings(), selection.store,
+                        _simulator(simulator))
     if output_format == "json":
         emit_json({
             "design": state.design, "total": state.total, "done": state.done,
@@ -216,15 +231,13 @@ def _report_rows(frame: Any) -> list[list[Any]]:
 
 
 @grid_app.command("report")
+@option_group("selection", RunSelection)
 def report(
+    *,
     design: DesignOpt = "train",
     plot: Annotated[Path | None, typer.Option(
         "--plot", help="Also save the time-to-heal heat map (.png, .pdf, .svg).")] = None,
-    resolution: ResolutionOpt = "default",
-    days: SimDaysOpt = None,
-    thresholds: ThresholdsOpt = None,
-    model_version: ModelVersionOpt = None,
-    store: StoreOpt = None,
+    selection: RunSelection,
     output_format: FormatOpt = "table",
     simulator: SimulatorOpt = None,
 ) -> None:
@@ -243,11 +256,10 @@ def report(
 
     check_output_path("--plot", plot, PLOT_SUFFIXES)
     chosen = resolve_design(design)
-    settings = model_settings(resolution, days, thresholds, model_version)
-    frame = design_table(chosen, settings, store, _simulator(simulator))
+    frame = design_table(chosen, selection.settings(), selection.store, _simulator(simulator))
     if frame.empty:
         raise RathealError(f"no stored runs for design {chosen.name!r} at resolution "
-                           f"{resolution!r}; run `ratheal grid run` first")
+                           f"{selection.resolution!r}; run `ratheal grid run` first")
     name = chosen.name if simulator is None else f"{chosen.name} [simulator {simulator}]"
     written = plot_time_to_heal(frame, plot, title=f"design {name}") if plot else None
     if output_format == "table":
