@@ -7,6 +7,7 @@ run, interleaved with the simulations, so machine noise hits both alike. Medians
 Also prints where the time of the last simulation went.
 
 Run: python benchmarks/bench_simulate.py [--resolution default] [--days 84] [--repeats 3]
+         [--model-version V]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from ratheal.fe_core.bending import PROXIMAL
 from ratheal.fe_core.fixator import add_block, fixator_block
 from ratheal.fe_core.healing_loop import HealingModel, simulate
 from ratheal.fe_core.loads import physiological_load
+from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
 from ratheal.fe_core.solver import make_solver
@@ -58,9 +60,12 @@ def simulation_args(description: str, repeats: int) -> tuple[argparse.Namespace,
     parser.add_argument("--resolution", default="default")
     parser.add_argument("--days", type=int, default=84)
     parser.add_argument("--repeats", type=int, default=repeats)
+    parser.add_argument("--model-version", default=None,
+                        help="FE model version (default: the current one)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
-    return args, ModelSettings(mesh=MeshSettings(args.resolution), days=args.days)
+    settings = model_version_settings(args.model_version)
+    return args, settings.replace(mesh=MeshSettings(args.resolution), days=args.days)
 
 
 def main() -> None:
@@ -77,7 +82,8 @@ def main() -> None:
         colds.append(cold_solve_seconds(model, offset))
     wall, cold = statistics.median(walls), statistics.median(colds)
     p = result.provenance
-    print(f"scenario 400 g, 30 N/mm, 1 mm; resolution {args.resolution}; {p['dofs']} DOFs; "
+    print(f"model version {p['model_version']}; scenario 400 g, 30 N/mm, 1 mm; "
+          f"resolution {args.resolution}; {p['dofs']} DOFs; "
           f"{args.days} days; {args.repeats} repeats")
     print(f"simulation wall time   median {wall:7.1f} s   (all: "
           f"{', '.join(f'{w:.1f}' for w in walls)})")

@@ -9,7 +9,7 @@ score and whether every band and tissue criterion holds.
 Usage::
 
     python benchmarks/calibration_table.py --store data/calibration/proportional-v4 \
-        --targets examples/calibration_targets_paper.csv
+        --targets examples/calibration_targets_paper.csv [--resolution coarse]
 """
 
 from __future__ import annotations
@@ -32,12 +32,16 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def designs_of_store(store: Path) -> dict[str, dict[Scenario, dict[str, Any]]]:
-    """``{settings_hash: {scenario: record}}`` of the store's finished runs."""
+def designs_of_store(store: Path, resolution: str | None = None
+                     ) -> dict[str, dict[Scenario, dict[str, Any]]]:
+    """``{settings_hash: {scenario: record}}`` of the store's finished runs (only those at mesh
+    ``resolution``, if given)."""
     designs: dict[str, dict[Scenario, dict[str, Any]]] = {}
     for path in sorted((store / "runs").glob("*.json")):
         record = json.loads(path.read_text())
         if record.get("status") != "done":
+            continue
+        if resolution and record["result"]["settings"]["mesh"]["resolution"] != resolution:
             continue
         s = record["scenario"]
         scenario = Scenario(s["bodyweight_g"], s["kax_n_per_mm"], s["gap_mm"])
@@ -49,10 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--store", type=Path, required=True)
     parser.add_argument("--targets", type=Path, required=True)
+    parser.add_argument("--resolution", default=None,
+                        help="only the runs at this mesh resolution (a store may hold several)")
     args = parser.parse_args(argv)
     targets = read_targets(args.targets)
     rows = []
-    for runs in designs_of_store(args.store).values():
+    for runs in designs_of_store(args.store, args.resolution).values():
         if set(targets.scenarios) - set(runs):
             continue
         flat = [{} for _ in runs]

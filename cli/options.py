@@ -36,7 +36,7 @@ Backend = Literal["loky", "dask"]
 #: Tissue-rule presets (``ratheal.fe_core.settings.THRESHOLD_PRESETS``).
 Thresholds = Literal["rat", "paper-rat", "sheep", "rat-graded"]
 #: Named FE model versions (``ratheal.fe_core.model_versions.MODEL_VERSIONS``).
-ModelVersion = Literal["3"]
+ModelVersion = Literal["3", "4"]
 #: Linear solvers of the FE model (``NumericsSettings.linear_solver``).
 Solver = Literal["auto", "pardiso", "superlu"]
 #: GP kernels of the surrogate (``ratheal.surrogate.training.estimator.KERNELS``).

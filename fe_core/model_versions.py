@@ -21,6 +21,7 @@ from ratheal.fe_core.settings import (
     MeshSettings,
     ModelSettings,
     NumericsSettings,
+    TissueProperties,
     settings_hash,
 )
 
@@ -31,8 +32,26 @@ __all__ = ["MODEL_VERSIONS", "model_version_settings", "model_version_of", "phys
 #: (docs/MODEL.md, docs/CALIBRATION.md §1).
 VERSION_3 = ModelSettings()
 
+#: Model version 4 [assume: ratheal's calibration of proportional rates against the paper's
+#: calibration outcomes, docs/CALIBRATION.md §1 and §3 row 18]: 7 % a day of the room left or
+#: of the tissue present ("proportional" rates) with graded rates (ramp fraction 0.174), its own
+#: four thresholds, a larger moment normal to the fixator plane, a longer healing region and a
+#: softer initial connective tissue. Built from version 3, so every other setting is version
+#: 3's; the values are those of the calibration design as run (seven significant digits).
+VERSION_4 = dataclasses.replace(
+    VERSION_3,
+    rules=dataclasses.replace(
+        VERSION_3.rules, rate_scaling="proportional", rate_ramp_fraction=0.1737041,
+        ev_cart_low=-0.1156699, ev_cart_high=-0.0156852, ed_cart_high=0.3004691,
+        ed_bone_high=0.1963416),
+    load=dataclasses.replace(VERSION_3.load, moment_x_bw_mm=37.7123879),
+    geometry=dataclasses.replace(VERSION_3.geometry, healing_semi_axis_base_mm=5.6601264),
+    materials=dataclasses.replace(VERSION_3.materials,
+                                  healing_connective=TissueProperties(0.0203324, 0.30)),
+)
+
 #: The named model versions ("3", …) → their settings (default mesh, 84 days).
-MODEL_VERSIONS: dict[str, ModelSettings] = {"3": VERSION_3}
+MODEL_VERSIONS: dict[str, ModelSettings] = {"3": VERSION_3, "4": VERSION_4}
 
 
 def _physics(settings: ModelSettings) -> ModelSettings:
