@@ -14,7 +14,10 @@ measures, each as the median over ``--repeats`` repeats:
 
 Baselines measured in the same run, in this process: ``predict()`` of one scenario plus its
 JSON encoding (the floor of a computed GET), and ``predict()`` of the same 10,000 scenarios
-(the floor of the POST); the ratios say what the HTTP service adds.
+(the floor of the POST); the ratios say what the HTTP service adds. Also the server's CPU time
+per computed GET (its processes' user + system time from ``/proc`` over the distinct-scenario
+latency runs; Linux only): less sensitive to other load than the wall times, and what bounds
+the requests/s of each worker (a worker answers one request at a time).
 
 Usage: python benchmarks/bench_serve.py [--repeats 5] [--clients 4] [--workers N] [--json]
 """
@@ -88,6 +91,20 @@ def latency(port: int, paths: list[str]) -> tuple[float, float]:
         assert status == 200, status
     client.close()
     return (1e3 * float(np.percentile(times, 50)), 1e3 * float(np.percentile(times, 99)))
+
+
+def server_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` and its children (the workers), from
+    ``/proc``; None where there is no ``/proc``."""
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        total = 0.0
+        for proc in [str(pid), *children]:
+            fields = Path(f"/proc/{proc}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+    return total
 
 
 def _load_client(port: int, paths: list[str], seconds: float, start_at: float, out) -> None:
@@ -197,8 +214,10 @@ def main() -> None:
             latency(port, [repeated_path] * 200
                     + [PATH.format(*s) for s in scenarios(200, seed=99)])  # warm-up
             rep = [latency(port, [repeated_path] * args.requests) for _ in range(args.repeats)]
+            cpu_before = server_cpu_s(proc.pid)
             dis = [latency(port, [PATH.format(*s) for s in scenarios(args.distinct, 100 + r)])
                    for r in range(args.repeats)]
+            cpu_after = server_cpu_s(proc.pid)
             rps_rep = [throughput(port, [[repeated_path]] * args.clients, args.seconds)
                        for _ in range(args.repeats)]
             rps_dis = [throughput(port, [[PATH.format(*s) for s in scenarios(20_000,
@@ -227,6 +246,9 @@ def main() -> None:
         "rps_repeated": med(rps_rep), "rps_distinct": med(rps_dis),
         "post_scenarios": n_answers, "post_s": med(posts), "post_bytes": len(answer),
         "inprocess_batch_predict_s": floor_batch_s,
+        "server_cpu_ms_per_computed_get": (
+            None if cpu_before is None or cpu_after is None
+            else 1e3 * (cpu_after - cpu_before) / (args.distinct * args.repeats)),
         "repeats": args.repeats, "clients": args.clients,
         "workers": args.workers if args.workers is not None else default_workers(),
         "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
@@ -242,6 +264,8 @@ def main() -> None:
     print(f"GET /v1/predict, distinct scenarios (computed):    p50 {f['get_distinct_p50_ms']:.2f} "
           f"ms, p99 {f['get_distinct_p99_ms']:.2f} ms; in-process predict()+JSON p50 "
           f"{floor_ms:.2f} ms (ratio {f['get_distinct_p50_ms'] / floor_ms:.2f})")
+    if f["server_cpu_ms_per_computed_get"] is not None:
+        print(f"server CPU per computed GET: {f['server_cpu_ms_per_computed_get']:.2f} ms")
     print(f"requests/s with {args.clients} clients: repeated {f['rps_repeated']:.0f}, distinct "
           f"{f['rps_distinct']:.0f}")
     print(f"POST /v1/predict with {n_answers} scenarios: {f['post_s']:.2f} s "
