@@ -34,7 +34,9 @@ MODEL = str(REPO / "surrogate" / "models" / "surrogate")
 
 def timings(out_path: str, repeats: int | str, single: int | str, model: str) -> None:
     """Median seconds of ``predict()`` per batch size, written to ``out_path`` as JSON."""
-    from ratheal.surrogate.query.prediction import predict
+    # The package's own export, there in every layout of surrogate/: a module path that the
+    # revision's tree lacks would be found in this tree by the editable install's finder.
+    from ratheal.surrogate import predict
 
     repeats, single = int(repeats), int(single)
     predict(400.0, 50.0, 1.0, model=model)  # load and warm up

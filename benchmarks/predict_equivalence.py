@@ -50,7 +50,9 @@ def scenarios(n: int, seed: int = 7) -> np.ndarray:
 
 def dump(out_path: str, n: int | str, model: str) -> None:
     """Run every case with the ``ratheal`` on ``sys.path`` and save the outputs to ``out_path``."""
-    from ratheal.surrogate.query.prediction import predict
+    # The package's own export, there in every layout of surrogate/: a module path that the
+    # revision's tree lacks would be found in this tree by the editable install's finder.
+    from ratheal.surrogate import predict
 
     x = scenarios(int(n))
     arrays: dict[str, np.ndarray] = {}
