@@ -22,7 +22,7 @@ from ratheal.surrogate.query.transforms import ifm_mm
 
 __all__ = [
     "truth", "grid_inputs", "lhs_inputs", "make_table", "synthetic_tables", "trained_synthetic",
-    "DAYS",
+    "DAYS", "two_regime_truth", "two_regime_table", "trained_two_regime",
 ]
 
 DAYS = np.arange(0, 85)
@@ -180,3 +180,47 @@ def trained_synthetic():
     train, validation = synthetic_tables()
     return train_surrogate(train, validation=validation, return_estimator=True,
                            estimator=GPSurrogate(n_restarts_optimizer=2))
+
+
+def two_regime_truth(bw, kax, gap):
+    """SYNTHETIC two-regime response: union (a = 100 %) where the rat is light or the fixator
+    stiff, stall (a = 60 %) where ``(BW − 250)/300 − u_kax > 0.2`` (heavy rats on flexible
+    fixators); both with a smooth dependence on the gap. Returns (a, b, t0, union)."""
+    bw, kax, gap = (np.asarray(v, dtype=float) for v in (bw, kax, gap))
+    uk = np.log(kax / 10.0) / _LOG_KAX
+    ug = np.log(gap / 0.5) / _LOG_GAP
+    ub = (bw - 250.0) / 300.0
+    union = ub - uk <= 0.2
+    a = np.where(union, 100.0, 60.0)
+    b = np.where(union, 3.0, 4.0) + ug
+    t0 = np.where(union, 20.0, 25.0) + 5.0 * ug
+    return a, b, t0, union
+
+
+def two_regime_table(inputs: np.ndarray, *, seed: int) -> pd.DataFrame:
+    """Table of :func:`two_regime_truth` curves (small parameter jitter and point noise), with
+    the columns of the real training table."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i, (bw, kax, gap) in enumerate(inputs):
+        a, b, t0, _ = (float(v) for v in two_regime_truth(bw, kax, gap))
+        kc = sigmoid(DAYS, a + 0.5 * rng.standard_normal(), b, t0 * np.exp(
+            0.01 * rng.standard_normal())) + 0.2 * rng.standard_normal(DAYS.size)
+        kc = np.maximum(kc, 0.0)
+        popt, _ = curve_fit(_sigmoid, DAYS, kc, p0=(a, b, t0), maxfev=2000)
+        fa, fb, ft0 = (float(v) for v in popt)
+        err = np.abs(kc - sigmoid(DAYS, fa, fb, ft0))
+        t_heal = float(time_to_heal(fa, fb, ft0, earliest_day=0.0))
+        rows.append(_row(f"two-{seed}-{i:04d}", bw, kax, gap, "done", kc, fa, fb, ft0, err,
+                         t_heal))
+    return pd.DataFrame(rows)
+
+
+@functools.cache
+def trained_two_regime():
+    """Model trained on a 5 × 6 × 3 grid of :func:`two_regime_table` (one kernel, no restarts)."""
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
+
+    return train_surrogate(two_regime_table(grid_inputs(5, 6, 3), seed=11),
+                           estimator=GPSurrogate(n_restarts_optimizer=0))

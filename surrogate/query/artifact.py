@@ -27,6 +27,7 @@ from ratheal.surrogate.query.curve_basis import CurveBasis
 from ratheal.surrogate.query.gp_numpy import NumpyGP
 from ratheal.surrogate.query.model import SurrogateModel
 from ratheal.surrogate.query.npz_reader import npz_arrays, read_buffer
+from ratheal.surrogate.query.regime import RegimeClassifier
 from ratheal.surrogate.query.transforms import FEATURES, OUTPUT_NAMES, OUTPUT_TRANSFORMS
 
 __all__ = [
@@ -99,6 +100,7 @@ def save_model(model: SurrogateModel, path: str | os.PathLike | None = None) -> 
                     "inflation": model.curve.inflation,
                     "floor_sd_percent": model.curve.floor_sd,
                 },
+                "regime": None if model.regime is None else model.regime.settings(),
             },
         }
     )
@@ -211,6 +213,10 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
         if curve is not None and (curve.n_components != int(curve_q["n_components"]) or any(
                 gp.x_train.shape[1] != len(features) for gp in curve.gps)):
             raise ValueError("curve model arrays do not match the JSON")
+        regime_q = q.get("regime")  # absent in files made before the classifier existed
+        regime = None if regime_q is None else RegimeClassifier.from_arrays(arrays, regime_q)
+        if regime is not None and regime.latent.x_train.shape[1] != len(features):
+            raise ValueError("regime classifier arrays do not match the features")
         model = SurrogateModel(
             gps=gps,
             input_features=features,
@@ -225,6 +231,7 @@ def _read(npz_path: Path, json_path: Path, stem: Path) -> SurrogateModel:
             band_z=float(q["band_z"]),
             heal_level=float(q["heal_level_percent"]),
             curve=curve,
+            regime=regime,
         )
     except (KeyError, TypeError, ValueError, OSError, zipfile.BadZipFile, EOFError,
             struct.error) as exc:

@@ -12,6 +12,7 @@ from ratheal.surrogate.query.band import Z95, kc_band, natural_params, t_heal_in
 from ratheal.surrogate.query.blas_threads import limited_blas_threads
 from ratheal.surrogate.query.curve_basis import CurveBasis
 from ratheal.surrogate.query.gp_numpy import NumpyGP
+from ratheal.surrogate.query.regime import RegimeClassifier
 from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
@@ -53,6 +54,10 @@ class SurrogateModel:
         Principal-component GP model of the curve (:mod:`.curve_basis`). When present it gives
         Kc(t), its band and the t_heal interval on the simulated days; a, b, t0 and t_heal are
         the sigmoid fit of its mean curve, which also extends the curve past the horizon.
+    regime : RegimeClassifier or None
+        Union/stall classifier (:mod:`.regime`): gives ``p_union`` and, near the boundary,
+        widens the band to cover both outcomes. None when the training runs had one outcome
+        (or for a model made before it existed): no regime fields are computed.
     """
 
     gps: tuple[NumpyGP, ...]
@@ -68,6 +73,7 @@ class SurrogateModel:
     band_z: float = Z95
     heal_level: float = HEALED_LEVEL_PERCENT
     curve: CurveBasis | None = None
+    regime: RegimeClassifier | None = None
 
     def predict_transformed(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """GP posterior mean and SD of the transformed (a, b, t0), each shape (m, 3).
@@ -100,7 +106,8 @@ class SurrogateModel:
         dict of str to ndarray
             ``a, b, t0, a_sd, b_sd, t0_sd, t_heal, t_heal_lower, t_heal_upper`` of shape (m,);
             ``kc_mean, kc_lower, kc_upper`` of shape (m, T); ``t_heal_search`` (0-d): the last
-            day searched for the t_heal interval.
+            day searched for the t_heal interval; with a regime classifier also ``p_union``
+            and ``near_boundary`` of shape (m,) (:meth:`_apply_regime`).
 
         Notes
         -----
@@ -124,8 +131,30 @@ class SurrogateModel:
             return {k: (np.concatenate([p[k] for p in parts]) if parts[0][k].ndim else parts[0][k])
                     for k in parts[0]}
         x = scale_features(feature_matrix(inputs, self.input_features), self.feature_bounds)
-        if self.curve is not None:
-            return self._evaluate_curve(x, days)
+        out = self._evaluate_curve(x, days) if self.curve is not None else self._evaluate_sigmoid(
+            x, days)
+        if self.regime is not None:
+            self._apply_regime(x, days, out)
+        return out
+
+    def _apply_regime(self, x: np.ndarray, days: np.ndarray, out: dict[str, np.ndarray]) -> None:
+        """Add ``p_union`` and ``near_boundary`` to ``out``; near the boundary, widen the band
+        and the t_heal interval to cover both outcomes (:meth:`.RegimeClassifier.widen`)."""
+        regime = self.regime
+        assert regime is not None
+        p = regime.p_union(x)
+        near = regime.near_boundary(p)
+        out["p_union"], out["near_boundary"] = p, near
+        if not near.any():
+            return
+        rows = np.flatnonzero(near)
+        lower, upper, t_lo, t_hi = regime.widen(x[rows], days, out["kc_lower"][rows],
+                                                out["kc_upper"][rows], out["t_heal_lower"][rows])
+        out["kc_lower"][rows], out["kc_upper"][rows] = lower, upper
+        out["t_heal_lower"][rows], out["t_heal_upper"][rows] = t_lo, t_hi
+
+    def _evaluate_sigmoid(self, x: np.ndarray, days: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`evaluate` with the sigmoid of the parameter GPs (no curve model)."""
         y, y_sd = natural_params(*self._gp_posterior(x), self.output_transforms)
         band = {"inflation": self.band_inflation, "floor_sd": self.band_floor_sd, "z": self.band_z}
         kc_mean, kc_lower, kc_upper, _ = kc_band(days, y, y_sd, **band)
@@ -227,4 +256,6 @@ class SurrogateModel:
             arrays.update(gp.to_arrays(f"{name}__"))
         if self.curve is not None:
             arrays.update(self.curve.to_arrays())
+        if self.regime is not None:
+            arrays.update(self.regime.to_arrays())
         return arrays

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import os
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -106,6 +107,13 @@ class Prediction:
         Identification of the model that answered: path, format and ratheal version, creation
         time, training data hash and size, and ``id`` (store id, ``"shipped"``, or None for a
         file or object) and ``source`` (``"store"``, ``"shipped"``, ``"file"``, ``"object"``).
+    p_union : float or ndarray
+        Probability that the FE run heals (reaches 90 % of intact by the last simulated day)
+        from the model's regime classifier (:mod:`~ratheal.surrogate.query.regime`); NaN (null
+        in JSON) when the model has none (one outcome in its training runs, or an older model).
+    near_boundary : bool or ndarray
+        p_union inside the classifier's uncertain interval (0.05–0.95): the band and t_heal
+        interval then cover both outcomes, and a warning says so. False without a classifier.
     """
 
     bodyweight_g: Any
@@ -132,6 +140,8 @@ class Prediction:
     warnings: list[str] = field(default_factory=list)
     fidelity: dict[str, Any] = field(default_factory=dict)
     model: dict[str, Any] = field(default_factory=dict)
+    p_union: Any = math.nan
+    near_boundary: Any = False
 
     @property
     def n_scenarios(self) -> int:
@@ -275,6 +285,27 @@ def _extrapolation_warnings(surrogate: SurrogateModel, days: np.ndarray, t_heal:
     return warnings
 
 
+def _regime_fields(out: dict[str, np.ndarray], m: int,
+                   scalar: bool) -> tuple[Any, Any, list[str]]:
+    """p_union, near_boundary and the warning of scenarios near the union/stall boundary."""
+    if "p_union" not in out:  # no regime classifier
+        if scalar:
+            return math.nan, False, []
+        return np.full(m, math.nan), np.zeros(m, dtype=bool), []
+    p, near = out["p_union"], out["near_boundary"]
+    if scalar:
+        p0, near0 = float(p[0]), bool(near[0])
+        warning = ([f"near the union/stall boundary: p_union = {p0:.2f}; the FE model may heal "
+                    "or stall here, and the band and t_heal interval cover both outcomes"]
+                   if near0 else [])
+        return p0, near0, warning
+    n_near = int(near.sum())
+    warning = ([f"near the union/stall boundary: {n_near} of {m} scenarios (see near_boundary, "
+                "p_union); their bands and t_heal intervals cover both outcomes"]
+               if n_near else [])
+    return p, near, warning
+
+
 def _scenario_inputs(first: Any, kax_n_per_mm: Any, gap_mm: Any) -> tuple[Any, Any, Any]:
     """The three inputs from a Scenario, a sequence of Scenario, or the three values given."""
     if isinstance(first, Scenario):
@@ -349,6 +380,8 @@ def predict(
     inside, problems = _range_problems(values)
     warnings = _range_warnings(inside, problems, scalar)
     warnings += _extrapolation_warnings(surrogate, days_arr, out["t_heal"], scalar)
+    p_union, near_boundary, regime_warning = _regime_fields(out, bw.size, scalar)
+    warnings += regime_warning
     ifm = ifm_mm(bw, kax)
 
     def pick(arr: np.ndarray) -> Any:
@@ -372,4 +405,6 @@ def predict(
         warnings=warnings,
         fidelity=surrogate.fidelity_summary(),
         model={**surrogate.info(), **origin},
+        p_union=p_union,
+        near_boundary=near_boundary,
     )

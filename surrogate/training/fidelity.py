@@ -160,6 +160,8 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
 
         raise RathealError(f"validation table {data.source} has no usable FE runs")
     keys = ("kc_mean", "kc_lower", "kc_upper", "t_heal", "t_heal_lower", "t_heal_upper")
+    if surrogate.regime is not None:
+        keys += ("p_union", "near_boundary")
     got: dict[str, list[Any]] = {k: [] for k in keys}
     for x, d in zip(data.inputs, data.days, strict=True):
         out = surrogate.evaluate(x[None, :], d)
@@ -171,14 +173,37 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
     for key, x, rec in zip(data.run_key, data.inputs, records, strict=True):
         rec.update({"run_key": key, "bodyweight_g": float(x[0]), "kax_n_per_mm": float(x[1]),
                     "gap_mm": float(x[2])})
+    regime = None
+    if surrogate.regime is not None:
+        regime = _regime_figures(data.kc, got["p_union"], got["near_boundary"], records,
+                                 surrogate.regime.uncertain_p)
     summary = summarize(records)
     return {
         "summary": summary,
+        "regime": regime,
         "meets_targets": check_targets(summary),
         "targets": {k: list(v) if isinstance(v, tuple) else v for k, v in TARGETS.items()},
         "scenarios": records,
         "table": {k: v for k, v in data.summary().items() if k != "provenance"},
     }
+
+
+def _regime_figures(kc: Sequence[np.ndarray], p_union: list[Any], near: list[Any],
+                    records: list[dict[str, Any]], uncertain_p: tuple[float, float]
+                    ) -> dict[str, Any]:
+    """The classifier on the validation runs; each record gets its FE label, p_union and flag."""
+    from ratheal.surrogate.query.regime import union_labels
+    from ratheal.surrogate.training.regime_classifier import classifier_figures
+
+    union = union_labels(kc)
+    for rec, y, p, flag in zip(records, union, p_union, near, strict=True):
+        rec.update({"union_fe": bool(y), "p_union": float(p), "near_boundary": bool(flag)})
+    errors = np.array([r["max_abs_error_percent"] for r in records])
+    flagged = np.asarray(near, dtype=bool)
+    return {**classifier_figures(union, np.asarray(p_union, dtype=float), uncertain_p),
+            "max_abs_error_percent_near_boundary": errors[flagged].tolist(),
+            "max_abs_error_percent_elsewhere_max": float(errors[~flagged].max())
+            if (~flagged).any() else None}
 
 
 def _q2(y: np.ndarray, resid: np.ndarray) -> float | None:

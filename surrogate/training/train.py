@@ -38,7 +38,7 @@ from ratheal.surrogate.query.band import (
 from ratheal.surrogate.query.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
 from ratheal.surrogate.query.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
 from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch
-from ratheal.surrogate.query.transforms import OUTPUT_NAMES
+from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 from ratheal.surrogate.training.fidelity import curve_fidelity, loo_metrics, summarize, validate
 from ratheal.surrogate.training.table import CurveTable, curve_table
 
@@ -155,6 +155,7 @@ def train_surrogate(
     curve_components: int = CURVE_COMPONENTS,
     curve_selection: str = "loo",
     kernels: Sequence[str] | None = None,
+    regime_classifier: bool = True,
     return_estimator: bool = False,
 ) -> SurrogateModel | tuple[SurrogateModel, Any]:
     """Fit the surrogate on a training table and calibrate and measure it.
@@ -184,6 +185,10 @@ def train_surrogate(
         held-out LOO curves of the training set, never on the validation design; the
         candidates' LOO figures are recorded under ``kernel_selection``. Default: the
         estimator's own kernel only.
+    regime_classifier : bool
+        Fit the union/stall classifier (:mod:`~ratheal.surrogate.query.regime`) on the
+        training runs (after the kernel choice; recorded under ``regime``). It is absent when
+        all runs have one outcome or their curves do not share their days.
     return_estimator : bool
         Also return the fitted :class:`~ratheal.surrogate.training.estimator.GPSurrogate`.
 
@@ -214,9 +219,24 @@ def train_surrogate(
         model, est = _train_one(data, est, **options)
     else:
         model, est = _select_kernel(data, est, candidates, options)
+    if regime_classifier:
+        _add_regime_classifier(model, data)
     if validation is not None:
         model.metadata["metrics"]["validation"] = validate(model, validation)
     return (model, est) if return_estimator else model
+
+
+def _add_regime_classifier(model: SurrogateModel, data: CurveTable) -> None:
+    """Fit the union/stall classifier on the training runs and attach it (or why not)."""
+    from ratheal.surrogate.training.regime_classifier import fit_regime_classifier
+
+    if not _shares_days(data, model.days):
+        model.metadata["regime"] = {"skipped": "the training curves do not all have the same "
+                                               "days: no classifier"}
+        return
+    x = scale_features(feature_matrix(data.inputs, model.input_features), model.feature_bounds)
+    model.regime, model.metadata["regime"] = fit_regime_classifier(
+        x, model.days, np.stack(data.kc), data.params)
 
 
 #: The figure by which kernels (and the curve model against the sigmoid) are chosen.

@@ -1,0 +1,172 @@
+"""The union/stall regime classifier: it separates a two-regime response, flags answers near
+the boundary with a band that covers both outcomes, leaves answers away from it unchanged, goes
+through the artifact, and older models without it still answer."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from surrogate_synth import (
+    DAYS,
+    grid_inputs,
+    trained_two_regime,
+    two_regime_table,
+    two_regime_truth,
+)
+
+from ratheal.fe_core.curves import sigmoid
+from ratheal.surrogate import load_model, predict, save_model
+from ratheal.surrogate.query.artifact import model_paths
+from ratheal.surrogate.query.regime import UNCERTAIN_P, union_labels, union_probability
+from ratheal.surrogate.query.transforms import feature_matrix, scale_features
+
+BOUNDARY_WARNING = "near the union/stall boundary: "
+
+
+@pytest.fixture(scope="module")
+def two_regime():
+    return trained_two_regime()
+
+
+def _boundary_scenario(model) -> tuple[float, float, float]:
+    """The scenario of a Kax sweep at 475 g, 1 mm whose p_union is closest to 0.5."""
+    kax = np.geomspace(10, 119, 200)
+    p = predict(np.full(kax.size, 475.0), kax, 1.0, model=model).p_union
+    return 475.0, float(kax[np.argmin(np.abs(p - 0.5))]), 1.0
+
+
+def test_labels_are_whether_the_fe_curve_reaches_90_percent():
+    kc = [np.array([0.0, 50.0, 89.9]), np.array([0.0, 95.0, 88.0]), np.array([90.0, 91.0])]
+    assert union_labels(kc).tolist() == [False, True, True]
+
+
+def test_classifier_separates_the_two_regimes(two_regime):
+    regime = two_regime.regime
+    assert regime is not None
+    meta = two_regime.metadata["regime"]
+    assert meta["loo"]["accuracy"] >= 0.9 and meta["loo"]["log_loss"] < 0.3
+    # fresh scenarios deep inside each regime
+    inputs = np.array([[260.0, 110.0, 1.0], [300.0, 80.0, 1.5], [540.0, 11.0, 1.0],
+                       [520.0, 14.0, 0.6]])
+    p = predict(inputs[:, 0], inputs[:, 1], inputs[:, 2], model=two_regime).p_union
+    assert np.all(p[:2] > 0.95) and np.all(p[2:] < 0.05)
+    truth_union = two_regime_truth(*inputs.T)[3]
+    assert ((p > 0.5) == truth_union).all()
+
+
+def test_numpy_latent_matches_scikit_learn():
+    from ratheal.surrogate.training import regime_classifier as rc
+
+    rng = np.random.default_rng(0)
+    x = rng.random((60, 3))
+    y = (x[:, 0] - x[:, 1] > 0.1).astype(int)
+    gpc = rc._sklearn_classifier().fit(x, y)
+    latent = rc._latent_gp(gpc)
+    xq = rng.random((40, 3))
+    mean, sd = latent.predict(xq, return_std=True)
+    base = gpc.base_estimator_
+    k = base.kernel_(xq, base.X_train_)
+    assert np.allclose(mean, k @ (base.y_train_ - base.pi_), rtol=1e-8, atol=1e-8)
+    f_star = np.linalg.solve(base.L_, base.W_sr_[:, None] * k.T)
+    assert np.allclose(sd * sd, base.kernel_.diag(xq) - np.einsum("ij,ij->j", f_star, f_star),
+                       rtol=1e-8, atol=1e-8)
+    p = union_probability(mean)
+    assert ((p > 0.5) == (gpc.predict(xq) == 1)).all()
+
+
+def test_near_the_boundary_the_answer_says_so_and_covers_both_outcomes(two_regime):
+    bw, kax, gap = _boundary_scenario(two_regime)
+    p = predict(bw, kax, gap, model=two_regime)
+    assert UNCERTAIN_P[0] < p.p_union < UNCERTAIN_P[1] and p.near_boundary is True
+    assert sum(w.startswith(BOUNDARY_WARNING) for w in p.warnings) == 1
+    union_curve = sigmoid(DAYS, *two_regime_truth(bw, 119.0, gap)[:3])  # same gap, union side
+    stall_curve = sigmoid(DAYS, *two_regime_truth(bw, 10.0, gap)[:3])
+    for curve in (union_curve, stall_curve):
+        inside = (curve >= p.kc_lower - 1.0) & (curve <= p.kc_upper + 1.0)
+        assert inside.mean() >= 0.97
+    assert np.isnan(p.t_heal_upper_days)  # a stalled outcome never heals
+    # the model without its classifier does not cover both: the widening is what does
+    plain = predict(bw, kax, gap, model=dataclasses.replace(two_regime, regime=None))
+    covered = [((c >= plain.kc_lower - 1.0) & (c <= plain.kc_upper + 1.0)).mean()
+               for c in (union_curve, stall_curve)]
+    assert min(covered) < 0.97
+    assert np.all(p.kc_lower <= plain.kc_lower) and np.all(p.kc_upper >= plain.kc_upper)
+    np.testing.assert_array_equal(p.kc_mean, plain.kc_mean)
+
+
+def test_away_from_the_boundary_nothing_changes(two_regime):
+    plain_model = dataclasses.replace(two_regime, regime=None)
+    inputs = np.array([[260.0, 110.0, 1.0], [540.0, 11.0, 1.0]])
+    for bw, kax, gap in inputs:
+        p = predict(bw, kax, gap, model=two_regime)
+        plain = predict(bw, kax, gap, model=plain_model)
+        assert p.near_boundary is False
+        assert not any(w.startswith(BOUNDARY_WARNING) for w in p.warnings)
+        for name in ("kc_mean", "kc_lower", "kc_upper", "t_heal_days", "t_heal_lower_days",
+                     "t_heal_upper_days", "a", "b", "t0", "a_sd"):
+            np.testing.assert_array_equal(getattr(p, name), getattr(plain, name))
+
+
+def test_batch_flags_each_scenario_as_the_single_answer_does(two_regime):
+    bw, kax, gap = _boundary_scenario(two_regime)
+    many = predict([260.0, bw, 540.0], [110.0, kax, 11.0], [1.0, gap, 1.0], model=two_regime)
+    assert many.near_boundary.tolist() == [False, True, False]
+    one = predict(bw, kax, gap, model=two_regime)
+    np.testing.assert_allclose(many.kc_upper[1], one.kc_upper, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(many.kc_lower[1], one.kc_lower, rtol=1e-9, atol=1e-9)
+    assert any(w.startswith(BOUNDARY_WARNING + "1 of 3 scenarios") for w in many.warnings)
+
+
+def test_artifact_round_trip_keeps_the_classifier(two_regime, tmp_path):
+    stem = tmp_path / "two"
+    save_model(two_regime, stem)
+    loaded = load_model(stem)
+    assert loaded.regime is not None
+    assert json.loads(model_paths(stem)[1].read_text())["query"]["regime"]["uncertain_p"] == list(
+        UNCERTAIN_P)
+    bw, kax, gap = _boundary_scenario(two_regime)
+    a, b = predict(bw, kax, gap, model=two_regime), predict(bw, kax, gap, model=loaded)
+    assert a.p_union == b.p_union and a.near_boundary == b.near_boundary
+    np.testing.assert_array_equal(a.kc_upper, b.kc_upper)
+
+
+def test_a_model_without_classifier_still_loads_and_answers(two_regime, tmp_path):
+    stem = tmp_path / "old"
+    save_model(dataclasses.replace(two_regime, regime=None), stem)
+    json_path = model_paths(stem)[1]
+    meta = json.loads(json_path.read_text())
+    del meta["query"]["regime"]  # as written before the classifier existed
+    json_path.write_text(json.dumps(meta))
+    old = load_model(stem)
+    assert old.regime is None
+    p = predict(475.0, 20.0, 1.0, model=old)
+    assert np.isnan(p.p_union) and p.near_boundary is False
+    assert p.to_dict()["p_union"] is None
+    assert not any(w.startswith(BOUNDARY_WARNING) for w in p.warnings)
+    many = predict([300.0, 500.0], 20.0, 1.0, model=old)
+    assert np.isnan(many.p_union).all() and not many.near_boundary.any()
+
+
+def test_one_outcome_in_the_data_means_no_classifier():
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
+
+    inputs = grid_inputs(3, 4, 3)
+    inputs = inputs[two_regime_truth(*inputs.T)[3]]  # union runs only
+    model = train_surrogate(two_regime_table(inputs, seed=3), curve_components=0,
+                            estimator=GPSurrogate(n_restarts_optimizer=0))
+    assert model.regime is None and "skipped" in model.metadata["regime"]
+    p = predict(475.0, 20.0, 1.0, model=model)
+    assert np.isnan(p.p_union) and p.near_boundary is False
+
+
+def test_features_of_the_classifier_are_those_of_the_gps(two_regime):
+    inputs = np.asarray(two_regime_table(grid_inputs(5, 6, 3), seed=11)[
+        ["bodyweight_g", "kax_n_per_mm", "gap_mm"]], dtype=float)
+    x = scale_features(feature_matrix(inputs, two_regime.input_features),
+                       two_regime.feature_bounds)
+    np.testing.assert_array_equal(np.sort(x, axis=0),
+                                  np.sort(two_regime.regime.latent.x_train, axis=0))
