@@ -78,6 +78,16 @@ def _heal_line(p: Any) -> str:
             f"up to day {search})")
 
 
+def _regime_line(p: Any) -> list[str]:
+    """The probability of union (none without a regime classifier)."""
+    if p.p_union is None or not math.isfinite(p.p_union):
+        return []
+    where = ("near the union/stall boundary: the band and t_heal interval cover both outcomes"
+             if p.near_boundary else "away from the union/stall boundary")
+    return [f"Probability that the FE model heals (Kc ≥ 90 % by day {p.simulated_days:g}): "
+            f"p_union = {p.p_union:.2f} ({where})"]
+
+
 def _table(p: Any, days_given: bool, verify: dict[str, Any] | None) -> list[str]:
     """The table output: the model, the scenario, the sigmoid, t_heal, fidelity, the curve."""
     inside = "inside" if p.in_validity_range else "OUTSIDE"
@@ -91,6 +101,7 @@ def _table(p: Any, days_given: bool, verify: dict[str, Any] | None) -> list[str]
         f"Sigmoid Kc(t) = a / (1 + exp(-(t - t0)/b)): a = {p.a:.1f} ± {p.a_sd:.1f} % of intact, "
         f"b = {p.b:.2f} ± {p.b_sd:.2f} d, t0 = {p.t0:.2f} ± {p.t0_sd:.2f} d",
         _heal_line(p),
+        *_regime_line(p),
         f"Fidelity vs the FE model ({f.get('basis')}): median max |ΔKc| "
         f"{fmt(f.get('median_max_abs_error_percent'))} %, 90th percentile "
         f"{fmt(f.get('p90_max_abs_error_percent'))} %, median |Δt_heal| "

@@ -170,3 +170,34 @@ def test_features_of_the_classifier_are_those_of_the_gps(two_regime):
                        two_regime.feature_bounds)
     np.testing.assert_array_equal(np.sort(x, axis=0),
                                   np.sort(two_regime.regime.latent.x_train, axis=0))
+
+
+def test_cli_and_service_answers_carry_the_fields(two_regime, tmp_path, capsys):
+    from ratheal.cli.predict_answer import answer_predict
+    from ratheal.cli.serve.answers import batch_answer, encode_single
+    from ratheal.cli.serve.holder import Served
+    from ratheal.cli.serve.page import render_page
+    from ratheal.cli.serve.validation import Batch, Query
+
+    stem = tmp_path / "two"
+    save_model(two_regime, stem)
+    bw, kax, gap = _boundary_scenario(two_regime)
+    answer_predict(repr(bw), repr(kax), repr(gap), output_format="json", model=stem)
+    out = capsys.readouterr()
+    data = json.loads(out.out.strip().splitlines()[-1])
+    assert data["near_boundary"] is True and UNCERTAIN_P[0] < data["p_union"] < UNCERTAIN_P[1]
+    assert "warning: " + BOUNDARY_WARNING in out.err
+    answer_predict(repr(bw), repr(kax), repr(gap), model=stem)
+    assert "near the union/stall boundary: the band" in capsys.readouterr().out
+
+    served = Served(model=load_model(stem), origin={"id": None, "source": "file"},
+                    label=f"file:{stem}")
+    single = json.loads(encode_single(served, Query(bw, kax, gap, None)))
+    assert single["near_boundary"] is True and single["p_union"] == pytest.approx(
+        data["p_union"], abs=1e-12)
+    batch = batch_answer(served, Batch(np.array([260.0, bw]), np.array([110.0, kax]),
+                                       np.array([1.0, gap]), None))
+    assert [a["near_boundary"] for a in batch["answers"]] == [False, True]
+    assert batch["answers"][0]["p_union"] > 0.95
+    page = render_page({}, "file", predict(bw, kax, gap, model=served.model))
+    assert 'id="regime"' in page and "near the union/stall boundary" in page

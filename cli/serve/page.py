@@ -138,6 +138,16 @@ def _t_heal_text(p: Prediction) -> str:
     return "Time to heal: <b>never</b> on the mean curve (plateau a ≤ 90 % of intact)"
 
 
+def _regime_text(p: Prediction) -> str:
+    """The probability of union, when the model has a regime classifier (else nothing)."""
+    if p.p_union is None or not math.isfinite(p.p_union):
+        return ""
+    where = (" — <b>near the union/stall boundary</b>: the band covers both outcomes"
+             if p.near_boundary else "")
+    return (f'<p id="regime">Probability that the FE model heals (Kc reaches 90 % of intact by '
+            f"day {p.simulated_days:g}): {p.p_union:.2f}{where}</p>")
+
+
 def _fidelity(f: dict[str, Any]) -> str:
     coverage = f.get("band_coverage")
     rows = [("median max |ΔKc|", f"{_fmt(f.get('median_max_abs_error_percent'))} % of intact"),
@@ -161,7 +171,7 @@ def _answer(p: Prediction, query: dict[str, str]) -> str:
         f"{p.kax_n_per_mm:g} N/mm, gap {p.gap_mm:g} mm</h2>"
         f"<p>The scenario lies {inside} the paper's validity range (IFM {p.ifm_mm:.3f} mm, "
         f"IFS {p.ifs:.3f}).</p>{warnings}{svg_plot(p)}"
-        f'<p id="t-heal">{_t_heal_text(p)}</p>'
+        f'<p id="t-heal">{_t_heal_text(p)}</p>{_regime_text(p)}'
         f"<p>Sigmoid a = {p.a:.1f} ± {p.a_sd:.1f} %, b = {p.b:.2f} ± {p.b_sd:.2f} d, "
         f"t0 = {p.t0:.2f} ± {p.t0_sd:.2f} d</p>"
         f'<p><a id="csv-link" href="{escape(csv_link, quote=True)}" download>Download the '
