@@ -32,8 +32,9 @@ __all__ = ["MODEL_VERSIONS", "model_version_settings", "model_version_of", "phys
 #: (docs/MODEL.md, docs/CALIBRATION.md §1).
 VERSION_3 = ModelSettings()
 
-#: Model version 4 [assume: ratheal's calibration of proportional rates against the paper's
-#: calibration outcomes, docs/CALIBRATION.md §1 and §3 row 18]: 7 % a day of the room left or
+#: Model version 4, a candidate that is not the default [assume: ratheal's calibration of
+#: proportional rates against the paper's calibration outcomes, docs/CALIBRATION.md §3 row 18;
+#: it misses the mesh check there]: 7 % a day of the room left or
 #: of the tissue present ("proportional" rates) with graded rates (ramp fraction 0.174), its own
 #: four thresholds, a larger moment normal to the fixator plane, a longer healing region and a
 #: softer initial connective tissue. Built from version 3, so every other setting is version
