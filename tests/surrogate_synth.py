@@ -223,4 +223,4 @@ def trained_two_regime():
     from ratheal.surrogate.training.train import train_surrogate
 
     return train_surrogate(two_regime_table(grid_inputs(5, 6, 3), seed=11),
-                           estimator=GPSurrogate(n_restarts_optimizer=0))
+                           estimator=GPSurrogate(n_restarts_optimizer=0), regime_classifier=True)

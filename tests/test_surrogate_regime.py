@@ -157,7 +157,8 @@ def test_one_outcome_in_the_data_means_no_classifier():
     inputs = grid_inputs(3, 4, 3)
     inputs = inputs[two_regime_truth(*inputs.T)[3]]  # union runs only
     model = train_surrogate(two_regime_table(inputs, seed=3), curve_components=0,
-                            estimator=GPSurrogate(n_restarts_optimizer=0))
+                            estimator=GPSurrogate(n_restarts_optimizer=0),
+                            regime_classifier=True)
     assert model.regime is None and "skipped" in model.metadata["regime"]
     p = predict(475.0, 20.0, 1.0, model=model)
     assert np.isnan(p.p_union) and p.near_boundary is False

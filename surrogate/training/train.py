@@ -155,7 +155,7 @@ def train_surrogate(
     curve_components: int = CURVE_COMPONENTS,
     curve_selection: str = "loo",
     kernels: Sequence[str] | None = None,
-    regime_classifier: bool = True,
+    regime_classifier: bool = False,
     return_estimator: bool = False,
 ) -> SurrogateModel | tuple[SurrogateModel, Any]:
     """Fit the surrogate on a training table and calibrate and measure it.
@@ -186,9 +186,11 @@ def train_surrogate(
         candidates' LOO figures are recorded under ``kernel_selection``. Default: the
         estimator's own kernel only.
     regime_classifier : bool
-        Fit the union/stall classifier (:mod:`~ratheal.surrogate.query.regime`) on the
-        training runs (after the kernel choice; recorded under ``regime``). It is absent when
-        all runs have one outcome or their curves do not share their days.
+        Opt-in (default off until the retrain's band-coverage gate is recalibrated for the
+        widened band near the boundary, docs/SURROGATE.md §4c). Fit the union/stall
+        classifier (:mod:`~ratheal.surrogate.query.regime`) on the training runs (after the
+        kernel choice; recorded under ``regime``). It is absent when all runs have one
+        outcome or their curves do not share their days.
     return_estimator : bool
         Also return the fitted :class:`~ratheal.surrogate.training.estimator.GPSurrogate`.
 
