@@ -15,12 +15,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 from ratheal.fe_core.scenario import Scenario
 from ratheal.training_data.calibration_output import score_curves
+from ratheal.training_data.runs import RunStore
 from ratheal.training_data.targets import read_targets
 
 
@@ -37,9 +37,9 @@ def designs_of_store(store: Path, resolution: str | None = None
     """``{settings_hash: {scenario: record}}`` of the store's finished runs (only those at mesh
     ``resolution``, if given)."""
     designs: dict[str, dict[Scenario, dict[str, Any]]] = {}
-    for path in sorted((store / "runs").glob("*.json")):
-        record = json.loads(path.read_text())
-        if record.get("status") != "done":
+    runs = RunStore(store)
+    for record in runs.read_many(runs.keys()).values():
+        if record["status"] != "done":
             continue
         if resolution and record["result"]["settings"]["mesh"]["resolution"] != resolution:
             continue

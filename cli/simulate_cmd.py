@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from ratheal.cli.app import app
-from ratheal.cli.inputs import PLOT_SUFFIXES, check_output_path
+from ratheal.cli.inputs import PLOT_SUFFIXES, check_output_path, model_settings
 from ratheal.cli.options import (
     FormatOpt,
     ModelVersionOpt,
@@ -89,13 +89,10 @@ def _non_negative(option: str, value: float, unit: str = "") -> float:
     return value
 
 
-def _rules(base: Any, thresholds: str | None, stimulus_radius: float,
-           rate_ramp_fraction: float | None, progenitor_diffusion: float) -> Any:
-    """The tissue rules: the model version's (``base``) or the ``--thresholds`` preset, with
-    the options that change them."""
-    from ratheal.fe_core.settings import threshold_preset
-
-    rules = base if thresholds is None else threshold_preset(thresholds)
+def _rules(rules: Any, stimulus_radius: float, rate_ramp_fraction: float | None,
+           progenitor_diffusion: float) -> Any:
+    """``rules`` (the model version's or the ``--thresholds`` preset's) with the options that
+    change them."""
     changes: dict[str, float] = {}
     if _non_negative("--stimulus-radius", stimulus_radius, " mm") > 0:
         changes["stimulus_radius_mm"] = stimulus_radius
@@ -149,17 +146,13 @@ def simulate_command(
     """
     from ratheal.fe_core.errors import InputError
     from ratheal.fe_core.mesh import layout_for
-    from ratheal.fe_core.model_versions import model_version_settings
     from ratheal.fe_core.scenario import Scenario
-    from ratheal.fe_core.settings import MeshSettings, NumericsSettings
+    from ratheal.fe_core.settings import NumericsSettings
 
     scenario = Scenario(bodyweight, kax, gap)
-    if days < 1:
-        raise InputError(f"--days must be >= 1, got {days}")
+    base = model_settings(resolution, days, thresholds, model_version)
     layout_for(resolution)
-    base = model_version_settings(model_version)
-    rules = _rules(base.rules, thresholds, stimulus_radius, rate_ramp_fraction,
-                   progenitor_diffusion)
+    rules = _rules(base.rules, stimulus_radius, rate_ramp_fraction, progenitor_diffusion)
     check_output_path("--out", out)
     check_output_path("--plot", plot, PLOT_SUFFIXES)
     if vtu is not None and not vtu.parent.exists():
@@ -170,8 +163,7 @@ def simulate_command(
     from ratheal.fe_core.healing_loop import simulate
     from ratheal.training_data.progress import Progress
 
-    settings = base.replace(mesh=MeshSettings(resolution), rules=rules, days=days,
-                            numerics=NumericsSettings(linear_solver=solver))
+    settings = base.replace(rules=rules, numerics=NumericsSettings(linear_solver=solver))
     bar = Progress(days + 1, label="simulate", enabled=not quiet)
     result = simulate(scenario, settings, progress=lambda day, total: bar.update("done"),
                       vtu_dir=vtu)

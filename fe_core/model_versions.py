@@ -14,6 +14,7 @@ The version enters every run key (``training_data.provenance.run_key``) through
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.provenance import MODEL_VERSION
@@ -88,8 +89,10 @@ def model_version_of(settings: ModelSettings) -> str:
     runs of other physics (a calibration design, a threshold preset) carry the default
     version, and their settings hash tells them apart.
     """
-    wanted = physics_hash(settings)
-    for version, preset in MODEL_VERSIONS.items():
-        if physics_hash(preset) == wanted:
-            return version
-    return MODEL_VERSION
+    return _versions_by_physics().get(physics_hash(settings), MODEL_VERSION)
+
+
+@functools.cache
+def _versions_by_physics() -> dict[str, str]:
+    """Physics hash of each named version → the version (hashed once a process)."""
+    return {physics_hash(preset): version for version, preset in MODEL_VERSIONS.items()}

@@ -9,7 +9,6 @@ tissue of the calibration scenarios (400 g, 1 mm; rigid 102 N/mm, flexible 30 N/
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -17,8 +16,9 @@ import pytest
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.settings import MeshSettings, settings_hash
+from ratheal.training_data.runs import RunStore
 
-RUNS = Path(__file__).resolve().parents[1] / "data" / "calibration" / "proportional-v4" / "runs"
+STORE = Path(__file__).resolve().parents[1] / "data" / "calibration" / "proportional-v4"
 RIGID, FLEXIBLE = Scenario(400.0, 102.0, 1.0), Scenario(400.0, 30.0, 1.0)
 #: Allowed |Kc − recorded| in % of intact. The records were computed by workers with one
 #: math-library thread each; measured, a run with two threads differs from them by up to 1e-9 %
@@ -40,8 +40,8 @@ def _records(resolution: str) -> dict[Scenario, dict]:
     """The calibration records of version 4's design at ``resolution``, by scenario."""
     wanted = settings_hash(_settings(resolution))
     found = {}
-    for path in RUNS.glob("*.json"):
-        record = json.loads(path.read_text())
+    store = RunStore(STORE)
+    for record in store.read_many(store.keys()).values():
         if record["settings_hash"] == wanted and record["status"] == "done":
             found[Scenario(**record["scenario"])] = record["result"]
     return found

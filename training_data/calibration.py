@@ -182,8 +182,10 @@ def _run_keys(scenarios: Sequence[Scenario], design_runs: Sequence[ModelSettings
         If two designs give the same keys (identical after rounding).
     """
     key_sim = None if simulator == DEFAULT_SIMULATOR else simulator
-    keys = [[run_key(s, settings, model_version(settings), key_sim) for s in scenarios]
-            for settings in design_runs]
+    keys = []
+    for settings in design_runs:
+        version = model_version(settings)
+        keys.append([run_key(s, settings, version, key_sim) for s in scenarios])
     flat = [k for row in keys for k in row]
     if len(set(flat)) != len(flat):
         raise InputError("two designs are identical (round-off of a very narrow range?); "

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing, sigmoid
+from ratheal.fe_core.curves import HEALED_LEVEL_PERCENT, first_crossing, logistic, sigmoid
 from ratheal.surrogate.query.gp_numpy import NumpyGP
 
 __all__ = ["RegimeClassifier", "UNCERTAIN_P", "NEIGHBOURS_PER_OUTCOME", "UNION_LEVEL_PERCENT",
@@ -86,7 +86,7 @@ def union_labels(kc: list[np.ndarray] | np.ndarray,
 
 def union_probability(latent_mean: np.ndarray) -> np.ndarray:
     """σ(mean): the plug-in probability of union from the latent posterior mean."""
-    return 1.0 / (1.0 + np.exp(-np.asarray(latent_mean, dtype=float)))
+    return logistic(latent_mean)
 
 
 @dataclass(frozen=True, eq=False)
