@@ -6,6 +6,7 @@ PCG converges cheaply). Prints wall times, factorizations, CG iterations and the
 daily Kc difference.
 
 Run: python benchmarks/bench_refactor.py [--kax 102] [--days 84] [--threshold 12]
+         [--model-version V] [--resolution coarse|default|fine]
 """
 
 from __future__ import annotations
@@ -13,12 +14,14 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
 from ratheal.fe_core.healing_loop import simulate
+from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.scenario import Scenario
-from ratheal.fe_core.settings import MeshSettings, ModelSettings, NumericsSettings
+from ratheal.fe_core.settings import MeshSettings, NumericsSettings
 
 
 def main() -> None:
@@ -30,13 +33,16 @@ def main() -> None:
     parser.add_argument("--resolution", default="default")
     parser.add_argument("--threshold", type=int, default=12,
                         help="refactor_after_applications of the reusing run")
+    parser.add_argument("--model-version", default=None,
+                        help="FE model version (default: the current one)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     scenario = Scenario(args.bodyweight, args.kax, args.gap)
     curves = {}
     for threshold in (0, args.threshold):
-        settings = ModelSettings(mesh=MeshSettings(args.resolution), days=args.days,
-                                 numerics=NumericsSettings(refactor_after_applications=threshold))
+        settings = replace(model_version_settings(args.model_version),
+                           mesh=MeshSettings(args.resolution), days=args.days,
+                           numerics=NumericsSettings(refactor_after_applications=threshold))
         start = time.perf_counter()
         result = simulate(scenario, settings)
         wall = time.perf_counter() - start
