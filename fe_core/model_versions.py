@@ -19,9 +19,14 @@ import functools
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.provenance import MODEL_VERSION
 from ratheal.fe_core.settings import (
+    FixatorSettings,
+    GeometrySettings,
+    LoadSettings,
+    MaterialSettings,
     MeshSettings,
     ModelSettings,
     NumericsSettings,
+    RuleSettings,
     TissueProperties,
     settings_hash,
 )
@@ -30,8 +35,35 @@ __all__ = ["MODEL_VERSIONS", "model_version_settings", "model_version_of", "phys
 
 #: Model version 3: all-or-nothing 7 %/day updates ("absolute" rates) with ratheal's
 #: calibrated rat thresholds, the six-component load case and one tied node layer per pin
-#: (docs/MODEL.md, docs/CALIBRATION.md §1).
-VERSION_3 = ModelSettings()
+#: (docs/MODEL.md, docs/CALIBRATION.md §1). Every physics field is spelled out, so a change
+#: of a settings default cannot move it; the sources of the values are given where the
+#: fields are defined (``fe_core.settings``).
+VERSION_3 = ModelSettings(
+    materials=MaterialSettings(
+        cortical=TissueProperties(15_750.0, 0.30), woven_bone=TissueProperties(1_000.0, 0.30),
+        cartilage=TissueProperties(5.0, 0.49), connective=TissueProperties(1.0, 0.30),
+        healing_connective=TissueProperties(0.0358, 0.30), modulus_rule="cubic"),
+    geometry=GeometrySettings(
+        cortex_inner_radius_mm=1.0, cortex_outer_radius_mm=2.0, length_mm=24.0,
+        healing_outer_radius_mm=5.0, healing_semi_axis_base_mm=5.0, callus_semi_axis_mm=7.0),
+    fixator=FixatorSettings(
+        pin_diameter_mm=1.2, pin_youngs_modulus_mpa=110_000.0, pin_poissons_ratio=0.3,
+        pin_positions_mm=(7.0, 10.0), bar_width_mm=4.0, bar_height_mm=4.0,
+        bar_youngs_modulus_mpa=110_000.0, bar_poissons_ratio=0.3, elements_per_pin=4,
+        pin_coupling_radius_mm=0.6, pin_tie_layers="nearest_layer",
+        offset_bounds_mm=(2.5, 60.0), kax_rel_tol=1e-4, beam_theory="timoshenko",
+        kax_fragment_motion="guided"),
+    load=LoadSettings(axial_bw=6.0, shear_x_bw=0.0, shear_y_bw=0.0, moment_x_bw_mm=36.5,
+                      moment_y_bw_mm=0.0, torque_bw_mm=0.0),
+    rules=RuleSettings(
+        ev_cart_low=-0.0589, ev_cart_high=-0.0131, ed_cart_high=0.3519, ed_bone_high=0.3734,
+        ed_cart_low=0.0, ed_bone_low=1000e-6, rate_per_day=0.07, volumetric_definition="trace",
+        distortional_definition="octahedral", competition="bone_replaces_cartilage",
+        resorption="outside_own_window", understimulated_bone="resorbed",
+        stimulus_radius_mm=0.0, stimulus_average_scope="healing_region",
+        rate_ramp_fraction=0.0, progenitor_diffusion_mm2_per_day=0.0, rate_scaling="absolute",
+        bone_diffusion_mm2_per_day=0.0),
+)
 
 #: Model version 4, a candidate that is not the default [assume: ratheal's calibration of
 #: proportional rates against the paper's calibration outcomes, docs/CALIBRATION.md §3 row 18;

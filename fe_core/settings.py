@@ -276,12 +276,6 @@ class RuleSettings:
 
 #: The default rat thresholds: ratheal's calibration (docs/CALIBRATION.md §1).
 RAT_THRESHOLDS = RuleSettings()
-#: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %.
-SHEEP_THRESHOLDS = RuleSettings(
-    ev_cart_low=-0.05, ev_cart_high=-0.0085, ed_cart_high=0.16, ed_bone_high=0.07
-)
-
-
 #: The rat thresholds exactly as published [paper]; kept as a preset even if the defaults
 #: (``RAT_THRESHOLDS``) are changed by our own calibration (docs/CALIBRATION.md). Every rule
 #: field is spelled out, so a change of a RuleSettings default cannot move this preset.
@@ -292,6 +286,14 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
     resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
     stimulus_average_scope="healing_region", rate_ramp_fraction=0.0,
     progenitor_diffusion_mm2_per_day=0.0, rate_scaling="absolute", bone_diffusion_mm2_per_day=0.0,
+)
+
+
+#: Sheep/human thresholds of the earlier models [paper]: −5 %, −0.85 %, 16 %, 7 %; every
+#: other rule field as the paper's rat preset.
+SHEEP_THRESHOLDS = dataclasses.replace(
+    PAPER_RAT_THRESHOLDS, ev_cart_low=-0.05, ev_cart_high=-0.0085, ed_cart_high=0.16,
+    ed_bone_high=0.07,
 )
 
 
