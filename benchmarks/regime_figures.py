@@ -1,6 +1,7 @@
 """The union/stall regime classifier of a model, measured: leave-one-out and validation figures,
-which validation runs are flagged near the boundary, and band coverage with and without the
-widening near the boundary (docs/SURROGATE.md §4c).
+which validation runs are flagged near the boundary, the calibrated band's coverage (the same
+with and without the classifier) and the outcome envelope's coverage on the flagged runs
+(docs/SURROGATE.md §4c).
 
 ``--fit`` fits the classifier on the shipped training tables and attaches it to a model that has
 none (what ``ratheal train`` adds after its kernel choice, without refitting the regression GPs:
@@ -54,21 +55,18 @@ def figures(stem: str | None, table: str, fit: bool = False) -> dict[str, Any]:
     without = _summary(dataclasses.replace(model, regime=None), table)
     flagged = [{k: r[k] for k in ("bodyweight_g", "kax_n_per_mm", "gap_mm",
                                   "max_abs_error_percent", "p_union", "union_fe",
-                                  "band_coverage")}
-               | {"band_coverage_without": r0["band_coverage"]}
-               for r, r0 in zip(with_regime["scenarios"], without["scenarios"], strict=True)
-               if r["near_boundary"]]
+                                  "band_coverage", "envelope_coverage")}
+               for r in with_regime["scenarios"] if r["near_boundary"]]
     errors = sorted((r["max_abs_error_percent"] for r in with_regime["scenarios"]), reverse=True)
     return {
         "classifier": {k: model.metadata["regime"].get(k) for k in ("kernel", "train_fit", "loo")},
         "validation": with_regime["regime"],
         "flagged_runs": flagged,
         "four_largest_errors": errors[:4],
-        "band_coverage": {"without_widening": without["summary"]["band_coverage"],
-                          "with_widening": with_regime["summary"]["band_coverage"]},
-        "t_heal_interval_coverage": {
-            "without_widening": without["summary"]["t_heal_interval_coverage"],
-            "with_widening": with_regime["summary"]["t_heal_interval_coverage"]},
+        "band_coverage": {"with_classifier": with_regime["summary"]["band_coverage"],
+                          "without_classifier": without["summary"]["band_coverage"]},
+        "envelope": with_regime["regime"]["envelope"],
+        "t_heal_interval_coverage": with_regime["summary"]["t_heal_interval_coverage"],
     }
 
 

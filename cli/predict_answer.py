@@ -15,7 +15,8 @@ from typing import Any
 from ratheal.cli.inputs import load_surrogate, parse_days, scenario_values
 from ratheal.cli.output import emit_csv, emit_json, emit_text, fmt, model_line, note, warn, warn_all
 
-__all__ = ["answer_predict", "write_prediction_csv", "TABLE_STEP_DAYS"]
+__all__ = ["answer_predict", "write_prediction_csv", "TABLE_STEP_DAYS", "CSV_COLUMNS",
+           "ENVELOPE_COLUMNS"]
 
 #: Rows shown by the table format when no ``--days`` are given (weekly).
 TABLE_STEP_DAYS = 7
@@ -82,10 +83,19 @@ def _regime_line(p: Any) -> list[str]:
     """The probability of union (none without a regime classifier)."""
     if p.p_union is None or not math.isfinite(p.p_union):
         return []
-    where = ("near the union/stall boundary: the band and t_heal interval cover both outcomes"
+    where = ("near the union/stall boundary: the band is that of one smooth response; the "
+             "FE model may heal or stall here, and the outcome envelope column covers the "
+             "nearest training runs of both outcomes"
              if p.near_boundary else "away from the union/stall boundary")
-    return [f"Probability that the FE model heals (Kc ≥ 90 % by day {p.simulated_days:g}): "
-            f"p_union = {p.p_union:.2f} ({where})"]
+    lines = [f"Probability that the FE model heals (Kc ≥ 90 % by day {p.simulated_days:g}): "
+             f"p_union = {p.p_union:.2f} ({where})"]
+    if p.kc_envelope_lower is not None:
+        late = (fmt(p.t_heal_envelope_upper_days) if _finite(p.t_heal_envelope_upper_days)
+                else "open (a stalled outcome never heals)")
+        early = (fmt(p.t_heal_envelope_lower_days) if _finite(p.t_heal_envelope_lower_days)
+                 else f"> {p.t_heal_search_days:g}")
+        lines.append(f"Outcome envelope's time to heal: {early} – {late}")
+    return lines
 
 
 def _table(p: Any, days_given: bool, verify: dict[str, Any] | None) -> list[str]:
@@ -119,25 +129,49 @@ def _table(p: Any, days_given: bool, verify: dict[str, Any] | None) -> list[str]
         rows = [i for i in rows if math.isclose(p.days[i] % TABLE_STEP_DAYS, 0.0, abs_tol=1e-8)]
         lines.append(f"(every {TABLE_STEP_DAYS}th day shown; --days for others, --format json "
                      "for all)")
-    lines.append(f"{'day':>6}  {'Kc mean %':>9}  {'95 % band':>17}")
+    envelope = p.kc_envelope_lower is not None
+    lines.append(f"{'day':>6}  {'Kc mean %':>9}  {'95 % band':>17}"
+                 + (f"  {'outcome envelope':>17}" if envelope else ""))
     lines += [f"{p.days[i]:>6g}  {p.kc_mean[i]:>9.1f}  [{p.kc_lower[i]:>6.1f}, "
-              f"{p.kc_upper[i]:>6.1f}]" for i in rows]
+              f"{p.kc_upper[i]:>6.1f}]"
+              + (f"  [{p.kc_envelope_lower[i]:>6.1f}, {p.kc_envelope_upper[i]:>6.1f}]"
+                 if envelope else "") for i in rows]
     return lines
+
+
+#: Columns of ``--format csv``; with a regime classifier also :data:`ENVELOPE_COLUMNS`.
+CSV_COLUMNS = ("bodyweight_g", "kax_n_per_mm", "gap_mm", "day", "kc_mean_percent",
+               "kc_lower_percent", "kc_upper_percent")
+#: The outcome envelope's columns (empty away from the union/stall boundary).
+ENVELOPE_COLUMNS = ("kc_envelope_lower_percent", "kc_envelope_upper_percent")
 
 
 def write_prediction_csv(p: Any, stream: Any = None) -> None:
     """The ``--format csv`` rows of a one-scenario prediction (one line per day of the curve:
-    mean and band), written to ``stream`` (stdout)."""
-    emit_csv(["bodyweight_g", "kax_n_per_mm", "gap_mm", "day", "kc_mean_percent",
-              "kc_lower_percent", "kc_upper_percent"],
-             ([f"{p.bodyweight_g:g}", f"{p.kax_n_per_mm:g}", f"{p.gap_mm:g}", f"{d:g}",
-               f"{m:.4f}", f"{lo:.4f}", f"{hi:.4f}"]
-              for d, m, lo, hi in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper, strict=True)),
+    mean and band; with a regime classifier also the outcome envelope, empty away from the
+    boundary), written to ``stream`` (stdout)."""
+    classifier = p.p_union is not None and math.isfinite(p.p_union)
+    envelope = p.kc_envelope_lower is not None
+    n = len(p.days)
+    env_lo = p.kc_envelope_lower if envelope else [None] * n
+    env_hi = p.kc_envelope_upper if envelope else [None] * n
+
+    def row(d, m, lo, hi, elo, ehi) -> list[str]:
+        cells = [f"{p.bodyweight_g:g}", f"{p.kax_n_per_mm:g}", f"{p.gap_mm:g}", f"{d:g}",
+                 f"{m:.4f}", f"{lo:.4f}", f"{hi:.4f}"]
+        if classifier:
+            cells += ["" if v is None else f"{v:.4f}" for v in (elo, ehi)]
+        return cells
+
+    emit_csv(list(CSV_COLUMNS) + (list(ENVELOPE_COLUMNS) if classifier else []),
+             (row(*values) for values in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper,
+                                              env_lo, env_hi, strict=True)),
              stream=stream)
 
 
 def _plot(p: Any, path: Path, verify: dict[str, Any] | None) -> Path:
-    """The curve with its band, the 90 % line and t_heal (and the FE curve of --verify)."""
+    """The curve with its band, the 90 % line and t_heal (and the outcome envelope near the
+    union/stall boundary, and the FE curve of --verify)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -147,6 +181,10 @@ def _plot(p: Any, path: Path, verify: dict[str, Any] | None) -> Path:
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     ax.fill_between(p.days, p.kc_lower, p.kc_upper, alpha=0.3, label="95 % band")
+    if p.kc_envelope_lower is not None:
+        ax.plot(p.days, p.kc_envelope_lower, "--", color="tab:red", lw=1,
+                label="outcome envelope (near the union/stall boundary)")
+        ax.plot(p.days, p.kc_envelope_upper, "--", color="tab:red", lw=1)
     ax.plot(p.days, p.kc_mean, lw=2, label="surrogate mean")
     if verify is not None:
         ax.plot(verify["days"], verify["kc_fe_percent"], "k.", ms=3, label="FE (--verify)")

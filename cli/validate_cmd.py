@@ -25,6 +25,19 @@ _FIGURES = (
 )
 
 
+def _envelope_lines(regime: dict[str, Any] | None) -> list[str]:
+    """The outcome envelope's coverage on the runs near the union/stall boundary (none without
+    a regime classifier)."""
+    envelope = (regime or {}).get("envelope")
+    if not envelope:
+        return []
+    if not envelope["n_runs"]:
+        return ["  outcome envelope   no run near the union/stall boundary"]
+    return [f"  outcome envelope   {fmt(envelope['coverage'], '.1f', 100.0):>7} %  on the "
+            f"{envelope['n_runs']} runs near the union/stall boundary (the band there: "
+            f"{fmt(envelope['band_coverage'], '.1f', 100.0)} %)"]
+
+
 def validation_lines(result: dict[str, Any], origin: str) -> list[str]:
     """The table output: each figure against its target, heal mismatches, the worst run."""
     s, targets, ok = result["summary"], result["targets"], result["meets_targets"]
@@ -41,6 +54,7 @@ def validation_lines(result: dict[str, Any], origin: str) -> list[str]:
     lines += [
         f"  band coverage      {fmt(s['band_coverage'], '.1f', 100.0):>7} %  "
         f"target {100 * lo:g}–{100 * hi:g} %  {mark('band_coverage')}",
+        *_envelope_lines(result.get("regime")),
         f"  heal mismatches    {s['heal_mismatch_count']:>7d}",
         f"  worst run: max |ΔKc| {fmt(s['max_max_abs_error_percent'], '.2f')} % "
         "(--format csv or json for every run)",

@@ -1,6 +1,8 @@
 """The union/stall regime classifier: it separates a two-regime response, flags answers near
-the boundary with a band that covers both outcomes, leaves answers away from it unchanged, goes
-through the artifact, and older models without it still answer."""
+the boundary with an outcome envelope that covers both outcomes while the calibrated band stays
+as it is, leaves answers away from it unchanged, goes through the artifact (also in the layout
+that stored the latent variance), is reported apart from the band by validate(), and older
+models without it still answer."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import pytest
 from surrogate_synth import (
     DAYS,
     grid_inputs,
+    lhs_inputs,
     trained_two_regime,
     two_regime_table,
     two_regime_truth,
@@ -20,10 +23,17 @@ from surrogate_synth import (
 from ratheal.fe_core.curves import sigmoid
 from ratheal.surrogate import load_model, predict, save_model
 from ratheal.surrogate.query.artifact import model_paths
-from ratheal.surrogate.query.regime import UNCERTAIN_P, union_labels, union_probability
+from ratheal.surrogate.query.regime import (
+    REGIME_PREFIX,
+    UNCERTAIN_P,
+    union_labels,
+    union_probability,
+)
 from ratheal.surrogate.query.transforms import feature_matrix, scale_features
 
 BOUNDARY_WARNING = "near the union/stall boundary: "
+ENVELOPE_FIELDS = ("kc_envelope_lower", "kc_envelope_upper", "t_heal_envelope_lower_days",
+                   "t_heal_envelope_upper_days")
 
 
 @pytest.fixture(scope="module")
@@ -77,24 +87,31 @@ def test_numpy_latent_matches_scikit_learn():
     assert ((p > 0.5) == (gpc.predict(xq) == 1)).all()
 
 
-def test_near_the_boundary_the_answer_says_so_and_covers_both_outcomes(two_regime):
+def test_near_the_boundary_the_answer_says_so_and_its_envelope_covers_both_outcomes(
+        two_regime):
     bw, kax, gap = _boundary_scenario(two_regime)
     p = predict(bw, kax, gap, model=two_regime)
     assert UNCERTAIN_P[0] < p.p_union < UNCERTAIN_P[1] and p.near_boundary is True
     assert sum(w.startswith(BOUNDARY_WARNING) for w in p.warnings) == 1
+    assert "outcome envelope" in next(w for w in p.warnings if w.startswith(BOUNDARY_WARNING))
     union_curve = sigmoid(DAYS, *two_regime_truth(bw, 119.0, gap)[:3])  # same gap, union side
     stall_curve = sigmoid(DAYS, *two_regime_truth(bw, 10.0, gap)[:3])
     for curve in (union_curve, stall_curve):
-        inside = (curve >= p.kc_lower - 1.0) & (curve <= p.kc_upper + 1.0)
+        inside = (curve >= p.kc_envelope_lower - 1.0) & (curve <= p.kc_envelope_upper + 1.0)
         assert inside.mean() >= 0.97
-    assert np.isnan(p.t_heal_upper_days)  # a stalled outcome never heals
-    # the model without its classifier does not cover both: the widening is what does
+    assert np.isnan(p.t_heal_envelope_upper_days)  # a stalled outcome never heals
+    assert p.t_heal_envelope_lower_days <= p.t_heal_lower_days
+    # The calibrated band is the model's without its classifier, to the last bit, and it does
+    # not cover both outcomes: the envelope is what does.
     plain = predict(bw, kax, gap, model=dataclasses.replace(two_regime, regime=None))
-    covered = [((c >= plain.kc_lower - 1.0) & (c <= plain.kc_upper + 1.0)).mean()
+    for name in ("kc_mean", "kc_lower", "kc_upper", "t_heal_days", "t_heal_lower_days",
+                 "t_heal_upper_days", "a", "b", "t0", "a_sd", "b_sd", "t0_sd"):
+        np.testing.assert_array_equal(getattr(p, name), getattr(plain, name))
+    covered = [((c >= p.kc_lower - 1.0) & (c <= p.kc_upper + 1.0)).mean()
                for c in (union_curve, stall_curve)]
     assert min(covered) < 0.97
-    assert np.all(p.kc_lower <= plain.kc_lower) and np.all(p.kc_upper >= plain.kc_upper)
-    np.testing.assert_array_equal(p.kc_mean, plain.kc_mean)
+    assert np.all(p.kc_envelope_lower <= p.kc_lower) and np.all(p.kc_envelope_upper >= p.kc_upper)
+    assert all(getattr(plain, name) is None for name in ENVELOPE_FIELDS)
 
 
 def test_away_from_the_boundary_nothing_changes(two_regime):
@@ -108,6 +125,10 @@ def test_away_from_the_boundary_nothing_changes(two_regime):
         for name in ("kc_mean", "kc_lower", "kc_upper", "t_heal_days", "t_heal_lower_days",
                      "t_heal_upper_days", "a", "b", "t0", "a_sd"):
             np.testing.assert_array_equal(getattr(p, name), getattr(plain, name))
+        assert all(getattr(p, name) is None for name in ENVELOPE_FIELDS)
+        assert all(p.to_dict()[name] is None for name in ENVELOPE_FIELDS)
+    many = predict(inputs[:, 0], inputs[:, 1], inputs[:, 2], model=two_regime)
+    assert not many.near_boundary.any() and many.kc_envelope_lower is None
 
 
 def test_batch_flags_each_scenario_as_the_single_answer_does(two_regime):
@@ -117,7 +138,38 @@ def test_batch_flags_each_scenario_as_the_single_answer_does(two_regime):
     one = predict(bw, kax, gap, model=two_regime)
     np.testing.assert_allclose(many.kc_upper[1], one.kc_upper, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(many.kc_lower[1], one.kc_lower, rtol=1e-9, atol=1e-9)
+    for name in ENVELOPE_FIELDS:
+        np.testing.assert_allclose(getattr(many, name)[1], getattr(one, name), rtol=1e-9,
+                                   atol=1e-9)
+        assert np.isnan(getattr(many, name)[[0, 2]]).all()  # no envelope away from it
+    assert many.kc_envelope_lower.shape == many.kc_lower.shape
     assert any(w.startswith(BOUNDARY_WARNING + "1 of 3 scenarios") for w in many.warnings)
+    # Batches of more than one block (CHUNK_SCENARIOS) give the same envelope.
+    big = predict(np.r_[np.full(600, 260.0), bw], np.r_[np.full(600, 110.0), kax],
+                  np.r_[np.full(600, 1.0), gap], model=two_regime)
+    assert big.near_boundary.sum() == 1 and big.near_boundary[-1]
+    np.testing.assert_allclose(big.kc_envelope_upper[-1], one.kc_envelope_upper, rtol=1e-9)
+
+
+def test_validate_reports_the_envelope_apart_from_the_band(two_regime):
+    from ratheal.surrogate.training.fidelity import validate
+
+    table = two_regime_table(lhs_inputs(16, seed=5), seed=12)
+    with_classifier = validate(two_regime, table)
+    without = validate(dataclasses.replace(two_regime, regime=None), table)
+    assert with_classifier["summary"] == without["summary"]  # the band's figures, unchanged
+    envelope = with_classifier["regime"]["envelope"]
+    flagged = [r for r in with_classifier["scenarios"] if r["near_boundary"]]
+    assert envelope["n_runs"] == len(flagged) >= 1
+    assert all("envelope_coverage" in r for r in flagged)
+    assert not any("envelope_coverage" in r for r in with_classifier["scenarios"]
+                   if not r["near_boundary"])
+    points = sum(r["n_points"] for r in flagged)
+    assert envelope["coverage"] == pytest.approx(
+        sum(r["envelope_coverage"] * r["n_points"] for r in flagged) / points)
+    assert envelope["band_coverage"] == pytest.approx(
+        sum(r["band_coverage"] * r["n_points"] for r in flagged) / points)
+    assert envelope["coverage"] >= envelope["band_coverage"]  # the envelope contains the band
 
 
 def test_artifact_round_trip_keeps_the_classifier(two_regime, tmp_path):
@@ -127,10 +179,40 @@ def test_artifact_round_trip_keeps_the_classifier(two_regime, tmp_path):
     assert loaded.regime is not None
     assert json.loads(model_paths(stem)[1].read_text())["query"]["regime"]["uncertain_p"] == list(
         UNCERTAIN_P)
+    with np.load(model_paths(stem)[0]) as arrays:  # the latent mean only: no l_inv
+        assert f"{REGIME_PREFIX}latent__l_inv" not in arrays.files
     bw, kax, gap = _boundary_scenario(two_regime)
     a, b = predict(bw, kax, gap, model=two_regime), predict(bw, kax, gap, model=loaded)
     assert a.p_union == b.p_union and a.near_boundary == b.near_boundary
     np.testing.assert_array_equal(a.kc_upper, b.kc_upper)
+    np.testing.assert_array_equal(a.kc_envelope_upper, b.kc_envelope_upper)
+    np.testing.assert_array_equal(a.kc_envelope_lower, b.kc_envelope_lower)
+
+
+def test_a_classifier_stored_with_its_latent_variance_still_loads(two_regime, tmp_path):
+    """Files written when the classifier's L⁻¹W^½ was stored (``l_inv``) load and answer as the
+    current layout; the extra array is ignored."""
+    import hashlib
+    import io
+
+    stem = tmp_path / "with-l-inv"
+    save_model(two_regime, stem)
+    npz_path, json_path = model_paths(stem)
+    with np.load(npz_path) as stored:
+        arrays = dict(stored)
+    n = arrays[f"{REGIME_PREFIX}latent__alpha"].size
+    arrays[f"{REGIME_PREFIX}latent__l_inv"] = np.eye(n)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    npz_path.write_bytes(buffer.getvalue())
+    meta = json.loads(json_path.read_text())
+    meta["npz_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    json_path.write_text(json.dumps(meta))
+    old = load_model(stem)
+    bw, kax, gap = _boundary_scenario(two_regime)
+    a, b = predict(bw, kax, gap, model=two_regime), predict(bw, kax, gap, model=old)
+    assert a.p_union == b.p_union
+    np.testing.assert_array_equal(a.kc_envelope_upper, b.kc_envelope_upper)
 
 
 def test_a_model_without_classifier_still_loads_and_answers(two_regime, tmp_path):
@@ -145,9 +227,11 @@ def test_a_model_without_classifier_still_loads_and_answers(two_regime, tmp_path
     p = predict(475.0, 20.0, 1.0, model=old)
     assert np.isnan(p.p_union) and p.near_boundary is False
     assert p.to_dict()["p_union"] is None
+    assert all(p.to_dict()[name] is None for name in ENVELOPE_FIELDS)
     assert not any(w.startswith(BOUNDARY_WARNING) for w in p.warnings)
     many = predict([300.0, 500.0], 20.0, 1.0, model=old)
     assert np.isnan(many.p_union).all() and not many.near_boundary.any()
+    assert all(getattr(many, name) is None for name in ENVELOPE_FIELDS)
 
 
 def test_one_outcome_in_the_data_means_no_classifier():
@@ -187,9 +271,20 @@ def test_cli_and_service_answers_carry_the_fields(two_regime, tmp_path, capsys):
     out = capsys.readouterr()
     data = json.loads(out.out.strip().splitlines()[-1])
     assert data["near_boundary"] is True and UNCERTAIN_P[0] < data["p_union"] < UNCERTAIN_P[1]
+    assert len(data["kc_envelope_lower"]) == len(data["kc_lower"]) == DAYS.size
+    assert data["t_heal_envelope_upper_days"] is None  # open
     assert "warning: " + BOUNDARY_WARNING in out.err
     answer_predict(repr(bw), repr(kax), repr(gap), model=stem)
-    assert "near the union/stall boundary: the band" in capsys.readouterr().out
+    table = capsys.readouterr().out
+    assert "near the union/stall boundary: the band" in table
+    header = next(line for line in table.splitlines() if line.split()[:1] == ["day"])
+    assert header.rstrip().endswith("outcome envelope")
+    answer_predict(repr(bw), repr(kax), repr(gap), output_format="csv", model=stem)
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert rows[0].endswith("kc_envelope_lower_percent,kc_envelope_upper_percent")
+    assert all(cell != "" for cell in rows[1].split(","))
+    answer_predict("260", "110", "1", output_format="csv", model=stem)  # away: empty columns
+    assert capsys.readouterr().out.splitlines()[1].endswith(",,")
 
     served = Served(model=load_model(stem), origin={"id": None, "source": "file"},
                     label=f"file:{stem}")
@@ -198,7 +293,16 @@ def test_cli_and_service_answers_carry_the_fields(two_regime, tmp_path, capsys):
         data["p_union"], abs=1e-12)
     batch = batch_answer(served, Batch(np.array([260.0, bw]), np.array([110.0, kax]),
                                        np.array([1.0, gap]), None))
+    assert single["kc_envelope_upper"] == pytest.approx(data["kc_envelope_upper"], abs=1e-12)
     assert [a["near_boundary"] for a in batch["answers"]] == [False, True]
     assert batch["answers"][0]["p_union"] > 0.95
+    assert np.isnan(batch["answers"][0]["kc_envelope_upper"]).all()  # null in the JSON
+    assert len(batch["answers"][1]["kc_envelope_upper"]) == DAYS.size
+    away = batch_answer(served, Batch(np.array([260.0]), np.array([110.0]), np.array([1.0]),
+                                      None))
+    assert away["answers"][0]["kc_envelope_lower"] is None
     page = render_page({}, "file", predict(bw, kax, gap, model=served.model))
     assert 'id="regime"' in page and "near the union/stall boundary" in page
+    assert 'id="kc-envelope"' in page and "outcome envelope" in page
+    assert 'id="kc-envelope"' not in render_page({}, "file", predict(260.0, 110.0, 1.0,
+                                                                     model=served.model))

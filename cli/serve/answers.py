@@ -67,7 +67,11 @@ def batch_answer(served: Served, batch: Batch) -> dict[str, Any]:
     p.model.update(served.origin)
     # ndarray.tolist() per column, then one dict per scenario; NaN stays a float here and is
     # written as null by the JSON encoder (orjson), as json_ready does for the single answer.
-    columns = [getattr(p, name).tolist() for name in SCENARIO_FIELDS]
+    # A field that is None for the whole batch (the outcome envelope when no scenario is near
+    # the union/stall boundary) is null in every answer.
+    n = batch.n_scenarios
+    columns = [[None] * n if (value := getattr(p, name)) is None else value.tolist()
+               for name in SCENARIO_FIELDS]
     answers = [dict(zip(SCENARIO_FIELDS, row, strict=True)) for row in zip(*columns, strict=True)]
     shared = {name: json_ready(getattr(p, name)) for name in SHARED_FIELDS}
     return {**shared, "n_scenarios": batch.n_scenarios, "answers": answers}

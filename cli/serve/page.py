@@ -48,20 +48,25 @@ def _tick_step(span: float, target: int = 8) -> float:
 
 
 def svg_plot(p: Prediction) -> str:
-    """Kc(t) of a one-scenario prediction as an SVG: band, mean, 90 % line, t_heal."""
-    rows = [(float(d), float(m), float(lo), float(hi))
-            for d, m, lo, hi in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper, strict=True)
-            if all(math.isfinite(float(v)) for v in (d, m, lo, hi))]
+    """Kc(t) of a one-scenario prediction as an SVG: band, mean, 90 % line, t_heal, and the
+    outcome envelope (dashed) near the union/stall boundary."""
+    envelope = p.kc_envelope_lower is not None
+    env_lo = p.kc_envelope_lower if envelope else p.kc_lower
+    env_hi = p.kc_envelope_upper if envelope else p.kc_upper
+    rows = [(float(d), float(m), float(lo), float(hi), float(elo), float(ehi))
+            for d, m, lo, hi, elo, ehi in zip(p.days, p.kc_mean, p.kc_lower, p.kc_upper,
+                                              env_lo, env_hi, strict=True)
+            if all(math.isfinite(float(v)) for v in (d, m, lo, hi, elo, ehi))]
     if not rows:
         return '<p id="kc-plot-missing">No finite curve to plot for these days.</p>'
     rows.sort()
-    days, mean, lower, upper = (list(c) for c in zip(*rows, strict=True))
+    days, mean, lower, upper, env_lower, env_upper = (list(c) for c in zip(*rows, strict=True))
     heal = 90.0
     x0, x1 = days[0], days[-1]
     if not x1 - x0 > 0:  # one day (or days too far out to tell apart): widen the axis
         pad = max(1.0, abs(x0) * 1e-6)
         x0, x1 = x0 - pad, x1 + pad
-    y1 = max(120.0, 20.0 * math.ceil(max(upper + [heal]) / 20.0))
+    y1 = max(120.0, 20.0 * math.ceil(max(upper + env_upper + [heal]) / 20.0))
     left, right, top, bottom = (_MARGIN[k] for k in ("left", "right", "top", "bottom"))
     w, h = PLOT_WIDTH_PX - left - right, PLOT_HEIGHT_PX - top - bottom
 
@@ -99,6 +104,10 @@ def svg_plot(p: Prediction) -> str:
                      f'x2="{sx(p.t_heal_days):.1f}" y2="{top + h}" stroke="#555" '
                      f'stroke-dasharray="2 3"/><text x="{sx(p.t_heal_days) + 4:.1f}" '
                      f'y="{top + h - 6}" fill="#555">t_heal {p.t_heal_days:.1f} d</text>')
+    if envelope:
+        parts.append('<g id="kc-envelope" fill="none" stroke="#d62728" stroke-width="1.5" '
+                     f'stroke-dasharray="5 3"><polyline points="{points(days, env_lower)}"/>'
+                     f'<polyline points="{points(days, env_upper)}"/></g>')
     parts.append(f'<polyline id="kc-mean" fill="none" stroke="#1f77b4" stroke-width="2" '
                  f'points="{points(days, mean)}"/>')
     parts.append(f'<rect x="{left}" y="{top}" width="{w}" height="{h}" fill="none" '
@@ -110,7 +119,10 @@ def svg_plot(p: Prediction) -> str:
     parts.append(f'<g transform="translate({left + 10} {top + 12})"><rect width="14" '
                  'height="10" fill="#1f77b4" fill-opacity="0.25"/><text x="20" y="9">95 % '
                  'band</text><line x1="90" y1="5" x2="104" y2="5" stroke="#1f77b4" '
-                 'stroke-width="2"/><text x="110" y="9">surrogate mean</text></g>')
+                 'stroke-width="2"/><text x="110" y="9">surrogate mean</text>'
+                 + ('<line x1="210" y1="5" x2="224" y2="5" stroke="#d62728" '
+                    'stroke-dasharray="5 3"/><text x="230" y="9">outcome envelope</text>'
+                    if envelope else "") + '</g>')
     parts.append("</svg>")
     return "".join(parts)
 
@@ -142,7 +154,9 @@ def _regime_text(p: Prediction) -> str:
     """The probability of union, when the model has a regime classifier (else nothing)."""
     if p.p_union is None or not math.isfinite(p.p_union):
         return ""
-    where = (" — <b>near the union/stall boundary</b>: the band covers both outcomes"
+    where = (" — <b>near the union/stall boundary</b>: the FE model may heal or stall here; "
+             "the dashed outcome envelope covers the nearest training runs of both outcomes "
+             "(the shaded 95 % band is that of one smooth response)"
              if p.near_boundary else "")
     return (f'<p id="regime">Probability that the FE model heals (Kc reaches 90 % of intact by '
             f"day {p.simulated_days:g}): {p.p_union:.2f}{where}</p>")

@@ -21,13 +21,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NumpyGP", "ARRAY_FIELDS", "StackedGPs"]
+__all__ = ["NumpyGP", "ARRAY_FIELDS", "StackedGPs", "squared_distances", "stationary_kernel"]
 
 #: Names of the arrays a :class:`NumpyGP` is stored as (each prefixed per output).
 ARRAY_FIELDS = ("x_train", "alpha", "l_inv", "length_scale", "scalars")
 
 
-def _squared_distances(xs: np.ndarray, xt: np.ndarray) -> np.ndarray:
+def squared_distances(xs: np.ndarray, xt: np.ndarray) -> np.ndarray:
     """Squared distances between the rows of ``xs`` (..., m, d) and ``xt`` (..., p, d), shape
     (..., m, p), from exact coordinate differences (d = 3: no |x|²+|y|²−2xy cancellation)."""
     shape = (np.broadcast_shapes(xs.shape[:-2], xt.shape[:-2])
@@ -41,7 +41,7 @@ def _squared_distances(xs: np.ndarray, xt: np.ndarray) -> np.ndarray:
     return sq
 
 
-def _stationary_kernel(sq: np.ndarray, nu: float) -> np.ndarray:
+def stationary_kernel(sq: np.ndarray, nu: float) -> np.ndarray:
     """Matérn (ν = 1/2, 3/2, 5/2) or RBF (ν = ∞) kernel of squared scaled distances ``sq``.
 
     ``sq`` is overwritten: the kernel is computed in place where ν allows (large batches are
@@ -120,8 +120,8 @@ class NumpyGP:
 
     def cross_kernel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """C·k(x, y) between any two sets of scaled inputs (no noise term), shape (m, p)."""
-        sq = _squared_distances(x / self.length_scale, y / self.length_scale)
-        k = _stationary_kernel(sq, self.nu)
+        sq = squared_distances(x / self.length_scale, y / self.length_scale)
+        k = stationary_kernel(sq, self.nu)
         k *= self.constant
         return k
 
@@ -215,7 +215,7 @@ class StackedGPs:
         """Posterior means and stds at scaled inputs ``x`` (m, d), each of shape (m, G)."""
         x = np.asarray(x, dtype=float)
         xs = x[None] / self.length_scale[:, None, :]  # (G, m, d)
-        k = _stationary_kernel(_squared_distances(xs, self.x_train_scaled), self.nu)
+        k = stationary_kernel(squared_distances(xs, self.x_train_scaled), self.nu)
         k *= self.constant[:, None, None]
         mean = self.y_std * np.einsum("gmn,gn->mg", k, self.alpha) + self.y_mean
         v = k @ self.l_inv_t  # (G, m, n)

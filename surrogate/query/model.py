@@ -16,12 +16,16 @@ from ratheal.surrogate.query.regime import RegimeClassifier
 from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
-__all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR"]
+__all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR", "ENVELOPE_KEYS"]
 
 #: Scenarios evaluated per block in :meth:`SurrogateModel.evaluate` (bounds memory use).
 CHUNK_SCENARIOS = 512
 #: The t_heal interval is searched up to this multiple of the simulated (or requested) days.
 T_HEAL_SEARCH_FACTOR = 2.0
+#: Outputs of :meth:`SurrogateModel.evaluate` that hold the outcome envelope near the union/stall
+#: boundary (with a regime classifier only).
+ENVELOPE_KEYS = ("kc_envelope_lower", "kc_envelope_upper", "t_heal_envelope_lower",
+                 "t_heal_envelope_upper")
 
 
 @dataclass(eq=False)
@@ -55,9 +59,10 @@ class SurrogateModel:
         Kc(t), its band and the t_heal interval on the simulated days; a, b, t0 and t_heal are
         the sigmoid fit of its mean curve, which also extends the curve past the horizon.
     regime : RegimeClassifier or None
-        Union/stall classifier (:mod:`.regime`): gives ``p_union`` and, near the boundary,
-        widens the band to cover both outcomes. None when the training runs had one outcome
-        (or for a model made before it existed): no regime fields are computed.
+        Union/stall classifier (:mod:`.regime`): gives ``p_union`` and, near the boundary, the
+        outcome envelope (the band itself is not changed). None when the training runs had one
+        outcome, it was not fitted, or for a model made before it existed: no regime fields are
+        computed.
     """
 
     gps: tuple[NumpyGP, ...]
@@ -107,7 +112,8 @@ class SurrogateModel:
             ``a, b, t0, a_sd, b_sd, t0_sd, t_heal, t_heal_lower, t_heal_upper`` of shape (m,);
             ``kc_mean, kc_lower, kc_upper`` of shape (m, T); ``t_heal_search`` (0-d): the last
             day searched for the t_heal interval; with a regime classifier also ``p_union``
-            and ``near_boundary`` of shape (m,) (:meth:`_apply_regime`).
+            and ``near_boundary`` of shape (m,) and the outcome envelope
+            (:data:`ENVELOPE_KEYS`, :meth:`_apply_regime`).
 
         Notes
         -----
@@ -138,20 +144,31 @@ class SurrogateModel:
         return out
 
     def _apply_regime(self, x: np.ndarray, days: np.ndarray, out: dict[str, np.ndarray]) -> None:
-        """Add ``p_union`` and ``near_boundary`` to ``out``; near the boundary, widen the band
-        and the t_heal interval to cover both outcomes (:meth:`.RegimeClassifier.widen`)."""
+        """Add ``p_union``, ``near_boundary`` and the outcome envelope to ``out``: ``kc_envelope_
+        lower/upper`` (m, T) and ``t_heal_envelope_lower/upper`` (m,), NaN for scenarios away
+        from the boundary (:meth:`.RegimeClassifier.outcome_envelope`). The band is not
+        changed."""
         regime = self.regime
         assert regime is not None
-        p = regime.p_union(x)
+        p, sq = regime.assess(x)
         near = regime.near_boundary(p)
         out["p_union"], out["near_boundary"] = p, near
-        if not near.any():
-            return
-        rows = np.flatnonzero(near)
-        lower, upper, t_lo, t_hi = regime.widen(x[rows], days, out["kc_lower"][rows],
+        m = x.shape[0]
+        if m == 1:  # one scenario: no row bookkeeping
+            envelope = (regime.outcome_envelope(sq, days, out["kc_lower"], out["kc_upper"],
+                                                out["t_heal_lower"]) if near[0]
+                        else (np.full((1, days.size), np.nan), np.full((1, days.size), np.nan),
+                              np.full(1, np.nan), np.full(1, np.nan)))
+        else:
+            envelope = (np.full((m, days.size), np.nan), np.full((m, days.size), np.nan),
+                        np.full(m, np.nan), np.full(m, np.nan))
+            rows = np.flatnonzero(near)
+            if rows.size:
+                found = regime.outcome_envelope(sq[rows], days, out["kc_lower"][rows],
                                                 out["kc_upper"][rows], out["t_heal_lower"][rows])
-        out["kc_lower"][rows], out["kc_upper"][rows] = lower, upper
-        out["t_heal_lower"][rows], out["t_heal_upper"][rows] = t_lo, t_hi
+                for full, part in zip(envelope, found, strict=True):
+                    full[rows] = part
+        out.update(zip(ENVELOPE_KEYS, envelope, strict=True))
 
     def _evaluate_sigmoid(self, x: np.ndarray, days: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`evaluate` with the sigmoid of the parameter GPs (no curve model)."""

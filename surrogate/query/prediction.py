@@ -112,8 +112,20 @@ class Prediction:
         from the model's regime classifier (:mod:`~ratheal.surrogate.query.regime`); NaN (null
         in JSON) when the model has none (one outcome in its training runs, or an older model).
     near_boundary : bool or ndarray
-        p_union inside the classifier's uncertain interval (0.05–0.95): the band and t_heal
-        interval then cover both outcomes, and a warning says so. False without a classifier.
+        p_union inside the classifier's uncertain interval (0.05–0.95): the FE model may heal
+        or stall here, the answer carries an outcome envelope, and a warning says so. False
+        without a classifier.
+    kc_envelope_lower, kc_envelope_upper : ndarray or None
+        Outcome envelope near the union/stall boundary, % of intact: the pointwise min and max
+        of the 95 % band and the FE curves of the nearest training runs of each outcome
+        (:mod:`~ratheal.surrogate.query.regime`; not a calibrated interval, the band stays
+        ``kc_lower``/``kc_upper``). Shape of ``kc_mean``, NaN for scenarios away from the
+        boundary; None when no scenario of the prediction is near it (always for a model
+        without a classifier).
+    t_heal_envelope_lower_days, t_heal_envelope_upper_days : float, ndarray or None
+        t_heal interval of the envelope: early bound the earlier of the band's and the first
+        day the neighbours' upper edge reaches 90 %; late bound NaN (open: a stalled outcome
+        never heals). NaN away from the boundary; None as the envelope.
     """
 
     bodyweight_g: Any
@@ -142,6 +154,10 @@ class Prediction:
     model: dict[str, Any] = field(default_factory=dict)
     p_union: Any = math.nan
     near_boundary: Any = False
+    kc_envelope_lower: Any = None
+    kc_envelope_upper: Any = None
+    t_heal_envelope_lower_days: Any = None
+    t_heal_envelope_upper_days: Any = None
 
     @property
     def n_scenarios(self) -> int:
@@ -285,25 +301,39 @@ def _extrapolation_warnings(surrogate: SurrogateModel, days: np.ndarray, t_heal:
     return warnings
 
 
+#: The outcome envelope's fields of :class:`Prediction` and the model's output each comes from.
+_ENVELOPE = {"kc_envelope_lower": "kc_envelope_lower", "kc_envelope_upper": "kc_envelope_upper",
+             "t_heal_envelope_lower_days": "t_heal_envelope_lower",
+             "t_heal_envelope_upper_days": "t_heal_envelope_upper"}
+
+
 def _regime_fields(out: dict[str, np.ndarray], m: int,
-                   scalar: bool) -> tuple[Any, Any, list[str]]:
-    """p_union, near_boundary and the warning of scenarios near the union/stall boundary."""
+                   scalar: bool) -> tuple[dict[str, Any], list[str]]:
+    """p_union, near_boundary and the outcome envelope (:class:`Prediction`'s fields), and the
+    warning of scenarios near the union/stall boundary."""
     if "p_union" not in out:  # no regime classifier
         if scalar:
-            return math.nan, False, []
-        return np.full(m, math.nan), np.zeros(m, dtype=bool), []
+            return {"p_union": math.nan, "near_boundary": False}, []
+        return {"p_union": np.full(m, math.nan), "near_boundary": np.zeros(m, dtype=bool)}, []
     p, near = out["p_union"], out["near_boundary"]
-    if scalar:
-        p0, near0 = float(p[0]), bool(near[0])
-        warning = ([f"near the union/stall boundary: p_union = {p0:.2f}; the FE model may heal "
-                    "or stall here, and the band and t_heal interval cover both outcomes"]
-                   if near0 else [])
-        return p0, near0, warning
     n_near = int(near.sum())
+    envelope = ({name: out[key][0] if scalar else out[key] for name, key in _ENVELOPE.items()}
+                if n_near else {})
+    if scalar:
+        p0 = float(p[0])
+        warning = ([f"near the union/stall boundary: p_union = {p0:.2f}; the FE model may heal "
+                    "or stall here: the 95 % band is that of one smooth response, the outcome "
+                    "envelope (kc_envelope_lower/upper, t_heal_envelope_*) covers the nearest "
+                    "training runs of both outcomes"] if n_near else [])
+        if n_near:
+            for name in ("t_heal_envelope_lower_days", "t_heal_envelope_upper_days"):
+                envelope[name] = float(envelope[name])
+        return {"p_union": p0, "near_boundary": bool(near[0]), **envelope}, warning
     warning = ([f"near the union/stall boundary: {n_near} of {m} scenarios (see near_boundary, "
-                "p_union); their bands and t_heal intervals cover both outcomes"]
+                "p_union); their outcome envelopes (kc_envelope_lower/upper, "
+                "t_heal_envelope_*) cover the nearest training runs of both outcomes"]
                if n_near else [])
-    return p, near, warning
+    return {"p_union": p, "near_boundary": near, **envelope}, warning
 
 
 def _scenario_inputs(first: Any, kax_n_per_mm: Any, gap_mm: Any) -> tuple[Any, Any, Any]:
@@ -380,7 +410,7 @@ def predict(
     inside, problems = _range_problems(values)
     warnings = _range_warnings(inside, problems, scalar)
     warnings += _extrapolation_warnings(surrogate, days_arr, out["t_heal"], scalar)
-    p_union, near_boundary, regime_warning = _regime_fields(out, bw.size, scalar)
+    regime, regime_warning = _regime_fields(out, bw.size, scalar)
     warnings += regime_warning
     ifm = ifm_mm(bw, kax)
 
@@ -405,6 +435,5 @@ def predict(
         warnings=warnings,
         fidelity=surrogate.fidelity_summary(),
         model={**surrogate.info(), **origin},
-        p_union=p_union,
-        near_boundary=near_boundary,
+        **regime,
     )

@@ -8,7 +8,9 @@ Definitions (per scenario, on the FE curve's own days):
   ``t_heal_pred_days`` = the same rule applied to the predicted (a, b, t0);
   ``t_heal_error_days`` = pred − FE when both heal; ``heal_agrees`` is False when exactly one
   of the two heals (a *heal mismatch*, counted separately);
-- ``band_coverage`` = share of FE curve points inside the predicted 95 % band.
+- ``band_coverage`` = share of FE curve points inside the predicted 95 % band (the calibrated
+  band, the same with or without a regime classifier; the outcome envelope near the union/stall
+  boundary is measured apart, under ``regime.envelope``).
 
 Summary over scenarios: median and 90th percentile of ``max_abs_error_percent``, median of
 |``t_heal_error_days``| (over scenarios where both heal), number of heal mismatches, pooled band
@@ -161,7 +163,8 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
         raise RathealError(f"validation table {data.source} has no usable FE runs")
     keys = ("kc_mean", "kc_lower", "kc_upper", "t_heal", "t_heal_lower", "t_heal_upper")
     if surrogate.regime is not None:
-        keys += ("p_union", "near_boundary")
+        keys += ("p_union", "near_boundary", "kc_envelope_lower", "kc_envelope_upper",
+                 "t_heal_envelope_lower", "t_heal_envelope_upper")
     got: dict[str, list[Any]] = {k: [] for k in keys}
     for x, d in zip(data.inputs, data.days, strict=True):
         out = surrogate.evaluate(x[None, :], d)
@@ -175,8 +178,7 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
                     "gap_mm": float(x[2])})
     regime = None
     if surrogate.regime is not None:
-        regime = _regime_figures(data.kc, got["p_union"], got["near_boundary"], records,
-                                 surrogate.regime.uncertain_p)
+        regime = _regime_figures(data, got, records, surrogate.regime.uncertain_p)
     summary = summarize(records)
     return {
         "summary": summary,
@@ -188,22 +190,51 @@ def validate(model: Any, table: Any) -> dict[str, Any]:
     }
 
 
-def _regime_figures(kc: Sequence[np.ndarray], p_union: list[Any], near: list[Any],
-                    records: list[dict[str, Any]], uncertain_p: tuple[float, float]
-                    ) -> dict[str, Any]:
-    """The classifier on the validation runs; each record gets its FE label, p_union and flag."""
+def _regime_figures(data: Any, got: dict[str, list[Any]], records: list[dict[str, Any]],
+                    uncertain_p: tuple[float, float]) -> dict[str, Any]:
+    """The classifier and the outcome envelope on the validation runs; each record gets its FE
+    label, p_union and flag, and near the boundary the envelope's coverage.
+
+    ``envelope`` holds, over the runs flagged near the boundary, the share of their FE points
+    inside the outcome envelope (pooled), that of the calibrated band on the same runs, and
+    the share of their FE t_heal values inside the envelope's t_heal interval. The band's own
+    figures (``summary``) do not depend on the classifier.
+    """
     from ratheal.surrogate.query.regime import union_labels
     from ratheal.surrogate.training.regime_classifier import classifier_figures
 
-    union = union_labels(kc)
-    for rec, y, p, flag in zip(records, union, p_union, near, strict=True):
+    union = union_labels(data.kc)
+    flagged = np.asarray(got["near_boundary"], dtype=bool)
+    inside, band_inside, t_in = [], [], []
+    for i, (rec, y, p, flag) in enumerate(zip(records, union, got["p_union"], flagged,
+                                              strict=True)):
         rec.update({"union_fe": bool(y), "p_union": float(p), "near_boundary": bool(flag)})
+        if not flag:
+            continue
+        fe = np.asarray(data.kc[i], dtype=float)
+        points = (fe >= got["kc_envelope_lower"][i]) & (fe <= got["kc_envelope_upper"][i])
+        rec["envelope_coverage"] = float(points.mean())
+        inside.append(points)
+        band_inside.append((fe >= got["kc_lower"][i]) & (fe <= got["kc_upper"][i]))
+        t_fe = float(data.t_heal[i])
+        if np.isfinite(t_fe):
+            lo, hi = (float(got[f"t_heal_envelope_{k}"][i]) for k in ("lower", "upper"))
+            t_in.append((lo if np.isfinite(lo) else -np.inf) <= t_fe
+                        <= (hi if np.isfinite(hi) else np.inf))
     errors = np.array([r["max_abs_error_percent"] for r in records])
-    flagged = np.asarray(near, dtype=bool)
-    return {**classifier_figures(union, np.asarray(p_union, dtype=float), uncertain_p),
+    envelope = {
+        "n_runs": int(flagged.sum()),
+        "coverage": float(np.concatenate(inside).mean()) if inside else None,
+        "band_coverage": float(np.concatenate(band_inside).mean()) if band_inside else None,
+        "t_heal_interval_coverage": float(np.mean(t_in)) if t_in else None,
+        "meaning": "over the runs near the union/stall boundary: the share of FE points inside "
+                   "the outcome envelope, and inside the calibrated band on the same runs",
+    }
+    return {**classifier_figures(union, np.asarray(got["p_union"], dtype=float), uncertain_p),
             "max_abs_error_percent_near_boundary": errors[flagged].tolist(),
             "max_abs_error_percent_elsewhere_max": float(errors[~flagged].max())
-            if (~flagged).any() else None}
+            if (~flagged).any() else None,
+            "envelope": envelope}
 
 
 def _q2(y: np.ndarray, resid: np.ndarray) -> float | None:

@@ -2,8 +2,9 @@
 
 The label, the classifier and what the query path does with it: :mod:`ratheal.surrogate.query.
 regime`. Here: the scikit-learn ``GaussianProcessClassifier`` (Laplace approximation) on the
-scaled features of the training runs, its export to plain arrays, and its leave-one-out figures
-(refits with the hyper-parameters held at their fitted values).
+scaled features of the training runs, its latent posterior as a :class:`NumpyGP` (mean and
+variance, checked against scikit-learn), the export of its mean (what a query uses), and its
+leave-one-out figures (refits with the hyper-parameters held at their fitted values).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from ratheal.surrogate.query.regime import (
     NEIGHBOURS_PER_OUTCOME,
     UNCERTAIN_P,
     UNION_LEVEL_PERCENT,
+    LatentMean,
     RegimeClassifier,
     union_labels,
     union_probability,
@@ -129,9 +131,8 @@ def fit_regime_classifier(x: np.ndarray, days: np.ndarray, kc: np.ndarray,
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gpc = _sklearn_classifier().fit(x, union.astype(int))
-    latent = _latent_gp(gpc)
-    classifier = RegimeClassifier(latent=latent, union=union, days=np.asarray(days, float),
-                                  curves=np.asarray(kc, float),
+    classifier = RegimeClassifier(latent=LatentMean.from_gp(_latent_gp(gpc)), union=union,
+                                  days=np.asarray(days, float), curves=np.asarray(kc, float),
                                   params=np.asarray(params, float))
     meta.update({
         "method": "Gaussian-process classifier, Laplace approximation (scikit-learn "
