@@ -109,6 +109,10 @@ def retrain_command(
         help="Seed of the candidate pool (default: from the current model's id).")] = None,
     pool_size: Annotated[int | None, typer.Option(
         "--pool-size", help="Sobol candidates scored (default 1024).")] = None,
+    regime_classifier: Annotated[bool | None, typer.Option(
+        "--regime-classifier/--no-regime-classifier",
+        help="Fit the union/stall regime classifier (default: as the current model; off "
+             "without one).")] = None,
     output_format: FormatOpt = "table",
     quiet: QuietOpt = False,
     simulator: SimulatorOpt = None,
@@ -139,7 +143,7 @@ def retrain_command(
         budget_runs=budget_runs, budget_minutes=budget_minutes, jobs=jobs,
         settings=model_settings(resolution, days), simulator=simulator, data=data or None,
         validation=validation, seed=seed, restarts=restarts, pool_size=pool_size,
-        progress=not quiet,
+        regime_classifier=regime_classifier, progress=not quiet,
     )
     options.check()
 

@@ -56,13 +56,28 @@ def _band_lines(report: Any) -> list[str]:
     return lines
 
 
+def _regime_lines(report: Any) -> list[str]:
+    """The regime classifier's leave-one-out figures, or why there is none (nothing when it
+    was not asked for)."""
+    regime = report.regime
+    if regime is None:
+        return []
+    if "skipped" in regime:
+        return [f"  regime classifier: none ({regime['skipped']})"]
+    loo = regime.get("loo") or regime.get("train_fit") or {}
+    which = "LOO" if "loo" in regime else "training fit"
+    return [f"  regime classifier: {regime['n_union']} of {regime['n_train']} runs union; "
+            f"{which} accuracy {100 * loo['accuracy']:.1f} %, log-loss {loo['log_loss']:.3f}, "
+            f"{loo['n_near_boundary']} near the boundary"]
+
+
 def train_lines(report: Any) -> list[str]:
     """The table output: data used, leave-one-out figures, band, validation, files."""
     used = report.training_data
     lines = [f"trained on {used['n_used']} of {used['n_rows']} runs of {used['source']} "
              f"(sha256 {used['sha256'][:12]}…; {used['n_failed']} failed, "
              f"{report.n_dropped} dropped)"]
-    lines += _loo_lines(report) + _band_lines(report)
+    lines += _loo_lines(report) + _band_lines(report) + _regime_lines(report)
     s = report.validation
     if s is not None:
         lines.append(
@@ -99,6 +114,10 @@ def train_command(
         "--curve-components",
         help="Principal components of the curve model (default 5), kept when it "
              "beats the sigmoid of the parameter GPs on leave-one-out (0: never).")] = None,
+    regime_classifier: Annotated[bool, typer.Option(
+        "--regime-classifier/--no-regime-classifier",
+        help="Also fit the union/stall regime classifier: answers near the boundary say so "
+             "and carry an outcome envelope (docs/SURROGATE.md §4c).")] = False,
     output_format: FormatOpt = "table",
 ) -> None:
     """Fit the surrogate on a training table and write the model files (.npz + .json).
@@ -126,7 +145,7 @@ def train_command(
     model, (npz_path, json_path) = train(
         list(data) if data else default_training_tables(), out, validation=validation,
         kernels=kernels, n_restarts_optimizer=restarts, random_state=seed,
-        curve_components=components)
+        curve_components=components, regime_classifier=regime_classifier)
     from ratheal.surrogate.training.report import training_report
 
     report = training_report(model.metadata, npz_path, json_path, model.curve is not None)

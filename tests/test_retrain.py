@@ -7,6 +7,7 @@ runs three 6-day coarse-mesh simulations of the real FE model.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import json
@@ -55,9 +56,10 @@ app.main()
 
 @pytest.fixture(scope="module")
 def tables(tmp_path_factory):
-    """A sparse synthetic training grid (2 × 2 × 2 runs: room for the new runs to improve on),
-    a validation hypercube (12), a corrupted training table, and a model trained on the grid
-    (the store's first current model)."""
+    """A sparse synthetic training grid (2 × 2 × 2 runs: room for the new runs to improve on;
+    7 heal, 1 stalls), a validation hypercube (12), a corrupted training table, and models
+    trained on the grid without (m0) and with (m0-regime) the regime classifier (the store's
+    first current model)."""
     folder = tmp_path_factory.mktemp("tables")
     train = make_table(grid_inputs(2, 2, 2), seed=8)
     train.to_parquet(folder / "train.parquet")
@@ -69,19 +71,37 @@ def tables(tmp_path_factory):
     bad.to_parquet(folder / "bad.parquet")
     model = train_surrogate(train, estimator=GPSurrogate(n_restarts_optimizer=0))
     save_model(model, folder / "m0")
+    with_regime = train_surrogate(train, estimator=GPSurrogate(n_restarts_optimizer=0),
+                                  regime_classifier=True)
+    assert with_regime.regime is not None
+    save_model(with_regime, folder / "m0-regime")
     return folder
 
 
 @pytest.fixture
-def store(tmp_path, tables, monkeypatch) -> ModelStore:
-    """A model store whose current model is m0; no shipped model."""
+def current_regime(request) -> bool:
+    """Whether the store's first current model has the regime classifier (parametrised with
+    ``indirect=True``; default: without)."""
+    return bool(getattr(request, "param", False))
+
+
+#: Parametrises a test over the store's first model without and with the regime classifier.
+WITH_AND_WITHOUT_REGIME = pytest.mark.parametrize("current_regime", [False, True],
+                                                  indirect=True, ids=["plain", "regime"])
+
+
+@pytest.fixture
+def store(tmp_path, tables, monkeypatch, current_regime) -> ModelStore:
+    """A model store whose current model is m0 (m0-regime with ``current_regime``); no shipped
+    model."""
     monkeypatch.setattr(artifact, "DEFAULT_MODEL_STEM", tmp_path / "no-shipped" / "surrogate")
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(TESTS), os.environ.get(
         "PYTHONPATH", "")]))
     monkeypatch.delenv("RATHEAL_TEST_SLEEP_S", raising=False)
     s = ModelStore(tmp_path / "store")
     monkeypatch.setenv("RATHEAL_HOME", str(s.root))
-    result = runner.invoke(app_module.app, ["models", "add", str(tables / "m0"), "--activate"])
+    first = tables / ("m0-regime" if current_regime else "m0")
+    result = runner.invoke(app_module.app, ["models", "add", str(first), "--activate"])
     assert result.exit_code == 0, result.output
     return s
 
@@ -134,7 +154,8 @@ def _records(store: ModelStore) -> dict[str, bytes]:
 # -- decisions ---------------------------------------------------------------------------------
 
 
-def test_retrain_promotes_a_better_model_and_rollback_undoes_it(store, tables):
+@WITH_AND_WITHOUT_REGIME
+def test_retrain_promotes_a_better_model_and_rollback_undoes_it(store, tables, current_regime):
     first = store.current_id()
     report = _retrain(tables, "--budget-runs", "8")
     assert report["promoted"] is True and report["runs_added"] == 8
@@ -152,6 +173,16 @@ def test_retrain_promotes_a_better_model_and_rollback_undoes_it(store, tables):
     model = load_model(store.current().stem)
     assert model.metadata["retrain"]["based_on"] == first
     assert model.metadata["metrics"]["validation"]["summary"]["n_scenarios"] == 12
+    # The retrain kept the current model's regime setting; the gates measured the calibrated
+    # band, which the classifier does not change.
+    assert model.metadata["settings"]["regime_classifier"] is current_regime
+    assert (model.regime is not None) is current_regime
+    if current_regime:
+        from ratheal.surrogate.training.fidelity import validate
+
+        plain = validate(dataclasses.replace(model, regime=None), tables / "validation.parquet")
+        assert {k: plain["summary"][k] for k in cand} == cand
+        assert model.metadata["metrics"]["validation"]["regime"]["envelope"]["n_runs"] >= 0
     # The runs went where the old model was least certain, none onto a training scenario.
     runs = report["plan"]["selection"]["runs"]
     assert len(runs) == 8 and all(r["kc_sd_percent"] > 0 for r in runs)
@@ -168,6 +199,7 @@ def test_retrain_promotes_a_better_model_and_rollback_undoes_it(store, tables):
     assert json.loads(back.stdout)["model"] == first and store.current_id() == first
 
 
+@WITH_AND_WITHOUT_REGIME
 def test_retrain_refuses_a_worse_model_trained_on_corrupted_data(store, tables):
     before = _snapshot(store)
     first = store.current_id()
@@ -190,6 +222,7 @@ def test_retrain_refuses_a_worse_model_trained_on_corrupted_data(store, tables):
     assert "decision: KEPT" in table.stdout and "FAIL" in table.stdout
 
 
+@WITH_AND_WITHOUT_REGIME
 def test_unchanged_training_data_keeps_the_model_without_refitting(store, tables):
     report = _retrain(tables, "--budget-runs", "0")
     assert report["promoted"] is False and report["candidate"] is None
@@ -197,15 +230,37 @@ def test_unchanged_training_data_keeps_the_model_without_refitting(store, tables
     assert store.model_ids() == [store.current_id()]  # nothing published
 
 
+@pytest.mark.parametrize("current_regime", [True], indirect=True)
+def test_retrain_keeps_the_regime_setting_and_the_option_changes_it(store, tables):
+    report = _retrain(tables, "--budget-runs", "8")  # no option: as the current model
+    kept = load_model(store.ref(report["candidate"]["id"]).stem)
+    assert kept.metadata["settings"]["regime_classifier"] is True and kept.regime is not None
+    assert report["promoted"] and store.current_id() == report["candidate"]["id"]
+    # The same training data with the other setting is refitted (not "did not change").
+    off = _retrain(tables, "--budget-runs", "0", "--no-regime-classifier")
+    assert off["candidate"] is not None and off["runs_added"] == 0
+    plain = load_model(store.ref(off["candidate"]["id"]).stem)
+    assert plain.metadata["settings"]["regime_classifier"] is False and plain.regime is None
+    # Without a classifier the band and its figures are those of the model with one.
+    assert off["candidate"]["validation"] == off["current"]["validation"]
+    assert off["promoted"] is True
+    again = _retrain(tables, "--budget-runs", "0")  # kept off now, and nothing changed
+    assert again["candidate"] is None and "did not change" in again["reason"]
+
+
+@pytest.mark.parametrize("option", [None, "--regime-classifier"])
 def test_first_retrain_of_an_empty_store_promotes_a_space_filling_model(tmp_path, tables,
-                                                                         monkeypatch):
+                                                                         monkeypatch, option):
     monkeypatch.setattr(artifact, "DEFAULT_MODEL_STEM", tmp_path / "none" / "surrogate")
     monkeypatch.setenv("RATHEAL_HOME", str(tmp_path / "empty"))
-    report = _retrain(tables, "--budget-runs", "3")
+    report = _retrain(tables, "--budget-runs", "3", *([option] if option else []))
     assert report["promoted"] is True and report["current"] is None
     assert report["reason"].startswith("no current model")
     assert report["plan"]["selection"]["method"].startswith("space-filling")
-    assert ModelStore(tmp_path / "empty").current_id() == report["model"]
+    empty = ModelStore(tmp_path / "empty")
+    assert empty.current_id() == report["model"]
+    model = load_model(empty.current().stem)  # without the option: the training default (off)
+    assert model.metadata["settings"]["regime_classifier"] is (option is not None)
 
 
 def test_minutes_budget_leaves_runs_for_the_next_retrain(store, tables, monkeypatch):

@@ -17,6 +17,7 @@ from surrogate_synth import (
     make_table,
     synthetic_tables,
     trained_synthetic,
+    two_regime_table,
 )
 from typer.testing import CliRunner
 
@@ -239,3 +240,24 @@ def test_train_curve_components_option(tmp_path):
     assert meta["settings"]["curve_components"] == 5
     assert "curve model (5 components)" in auto.output
     assert meta["band"]["curve_model"]["selection"]["chosen"] in auto.output
+
+
+def test_train_regime_classifier_option(tmp_path):
+    two_regime_table(grid_inputs(4, 4, 2), seed=8).to_parquet(tmp_path / "two.parquet")
+    base = ["train", "--data", str(tmp_path / "two.parquet"), "--restarts", "0",
+            "--no-validation", "--kernel", "matern52", "--curve-components", "0"]
+    off = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "off")])
+    assert off.exit_code == 0, off.output
+    plain = load_model(tmp_path / "off")
+    assert plain.regime is None and plain.metadata["settings"]["regime_classifier"] is False
+    assert "regime classifier" not in off.output
+    on = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "on"),
+                                        "--regime-classifier", "--format", "json"])
+    assert on.exit_code == 0, on.output
+    model = load_model(tmp_path / "on")
+    assert model.regime is not None and model.metadata["settings"]["regime_classifier"] is True
+    assert json.loads(on.stdout)["regime"]["n_union"] == int(model.regime.union.sum())
+    assert model.metadata["settings_hash"] != plain.metadata["settings_hash"]
+    table = runner.invoke(app_module.app, [*base, "--out", str(tmp_path / "t"),
+                                           "--regime-classifier"])
+    assert "regime classifier: " in table.output and "LOO accuracy" in table.output

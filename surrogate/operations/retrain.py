@@ -9,7 +9,9 @@
    (:func:`~ratheal.training_data.runner.run_design`) into ``ROOT/grid`` (one record per run,
    atomic; a killed retrain resumes them next time), stopping before a run that would not fit
    into ``budget_minutes``;
-3. **refit** — on the base training table plus every run of every plan (same settings);
+3. **refit** — on the base training table plus every run of every plan (same settings), with
+   the current model's estimator, curve-model and regime-classifier settings unless the options
+   say otherwise;
 4. **validate** — the new and the current model on the held-out validation table;
 5. **gate** — promote only if the new model is not worse (:class:`Gates`);
 6. **publish** the new model into ``ROOT/models/<ID>`` (always, as a record; a rejected one is
@@ -211,6 +213,13 @@ class RetrainOptions:
         Seed of the candidate pool (default: derived from the current model's id).
     restarts : int, optional
         Optimiser restarts per GP (default: the current model's setting).
+    regime_classifier : bool, optional
+        Fit the union/stall regime classifier (docs/SURROGATE.md §4c). Default: the current
+        model's setting (``settings.regime_classifier``; a model that does not record it:
+        whether it has a classifier), or
+        :data:`~ratheal.surrogate.training.train.REGIME_CLASSIFIER` without a current model.
+        A setting other than the current model's is a reason to refit even if the training
+        data did not change.
     pool_size, min_distance : see :func:`~ratheal.surrogate.operations.active.select_runs`.
     gates : Gates
     progress : bool
@@ -226,6 +235,7 @@ class RetrainOptions:
     validation: str | os.PathLike[str] | None = None
     seed: int | None = None
     restarts: int | None = None
+    regime_classifier: bool | None = None
     pool_size: int | None = None
     min_distance: float | None = None
     gates: Gates = field(default_factory=Gates)
@@ -382,6 +392,27 @@ def _curve_params(current: Any) -> dict[str, Any]:
     if settings.get("kernel_candidates"):  # a model whose kernel was chosen: choose again
         params["kernels"] = list(settings["kernel_candidates"])
     return params
+
+
+def _regime_setting(current: Any) -> bool | None:
+    """Whether ``current`` was trained with the regime classifier (None: no current model)."""
+    if current is None:
+        return None
+    settings = current.metadata.get("settings") or {}
+    if "regime_classifier" in settings:
+        return bool(settings["regime_classifier"])
+    return current.regime is not None
+
+
+def _regime_choice(options: RetrainOptions, current: Any) -> bool:
+    """The retrain's regime-classifier setting: the option, else the current model's, else the
+    training default."""
+    from ratheal.surrogate.training.train import REGIME_CLASSIFIER
+
+    if options.regime_classifier is not None:
+        return bool(options.regime_classifier)
+    kept = _regime_setting(current)
+    return REGIME_CLASSIFIER if kept is None else kept
 
 
 def _seconds_per_run(records: list[dict[str, Any]]) -> float | None:
@@ -560,8 +591,9 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
         return report
 
     current_id = None if current_ref is None else current_ref.id
+    regime_classifier = _regime_choice(options, current)
     if current is not None and data.sha256() == current.metadata.get("training_data", {}).get(
-            "sha256"):
+            "sha256") and regime_classifier == _regime_setting(current):
         return finish(None, [], False, "kept the current model: the training data did not "
                       "change since it was trained", current_id)
 
@@ -573,7 +605,7 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
                            "at least 5 are needed; nothing was promoted")
     candidate = train_surrogate(data, estimator=GPSurrogate(**_estimator_params(current,
                                                                                 options.restarts)),
-                                **_curve_params(current))
+                                **_curve_params(current), regime_classifier=regime_classifier)
     seconds["fit"] = time.perf_counter() - t0
     _stage("fitted", progress, f"refitted on {len(data)} runs ({seconds['fit']:.1f} s)")
 

@@ -64,6 +64,8 @@ class TrainingReport:
     meets_targets: dict[str, bool] | None
     #: (kernel, first line of the warning) of each GP fit that warned.
     fit_warnings: tuple[tuple[str, str], ...]
+    #: The regime classifier's record (``regime`` of the metadata), None when not asked for.
+    regime: dict[str, Any] | None = None
 
     @property
     def n_dropped(self) -> int:
@@ -82,6 +84,7 @@ class TrainingReport:
             "band": self.band,
             "validation": self.validation,
             "meets_targets": self.meets_targets,
+            "regime": self.regime,
         }
 
 
@@ -119,4 +122,5 @@ def training_report(meta: dict[str, Any], npz_path: Path, json_path: Path,
         fit_warnings=tuple((name, warning.splitlines()[0])
                            for name, info in meta["kernels"].items()
                            for warning in info.get("fit_warnings", [])),
+        regime=meta.get("regime"),
     )

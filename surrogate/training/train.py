@@ -43,12 +43,17 @@ from ratheal.surrogate.training.fidelity import curve_fidelity, loo_metrics, sum
 from ratheal.surrogate.training.table import CurveTable, curve_table
 
 __all__ = ["train_surrogate", "train", "provenance", "code_revision", "TARGET_COVERAGE",
-           "CURVE_COMPONENTS"]
+           "CURVE_COMPONENTS", "REGIME_CLASSIFIER"]
 
 #: Share of held-out FE curve points the calibrated band should contain.
 TARGET_COVERAGE = 0.95
 #: Principal components of the curve model (0: no curve model, the sigmoid gives the curve).
 CURVE_COMPONENTS = DEFAULT_CURVE_COMPONENTS
+#: Whether a training fits the union/stall regime classifier unless told otherwise
+#: (:func:`train_surrogate`, ``ratheal train``, and ``ratheal retrain`` of a store without a
+#: current model; a retrain otherwise keeps the current model's setting) [assume: surrogate,
+#: off by default for now: docs/SURROGATE.md §4c].
+REGIME_CLASSIFIER = False
 
 
 def provenance() -> dict[str, Any]:
@@ -155,7 +160,7 @@ def train_surrogate(
     curve_components: int = CURVE_COMPONENTS,
     curve_selection: str = "loo",
     kernels: Sequence[str] | None = None,
-    regime_classifier: bool = False,
+    regime_classifier: bool = REGIME_CLASSIFIER,
     return_estimator: bool = False,
 ) -> SurrogateModel | tuple[SurrogateModel, Any]:
     """Fit the surrogate on a training table and calibrate and measure it.
@@ -186,11 +191,10 @@ def train_surrogate(
         candidates' LOO figures are recorded under ``kernel_selection``. Default: the
         estimator's own kernel only.
     regime_classifier : bool
-        Opt-in (default off until the retrain's band-coverage gate is recalibrated for the
-        widened band near the boundary, docs/SURROGATE.md §4c). Fit the union/stall
-        classifier (:mod:`~ratheal.surrogate.query.regime`) on the training runs (after the
-        kernel choice; recorded under ``regime``). It is absent when all runs have one
-        outcome or their curves do not share their days.
+        Fit the union/stall classifier (:mod:`~ratheal.surrogate.query.regime`) on the
+        training runs (after the kernel choice; its figures under ``regime``, the setting in
+        ``settings.regime_classifier``); default :data:`REGIME_CLASSIFIER`. It is absent when
+        all runs have one outcome or their curves do not share their days.
     return_estimator : bool
         Also return the fitted :class:`~ratheal.surrogate.training.estimator.GPSurrogate`.
 
@@ -210,7 +214,8 @@ def train_surrogate(
         raise RathealError(f"training table {data.source} has only {len(data)} usable runs")
     est = clone(estimator) if estimator is not None else GPSurrogate()
     options = {"target_coverage": target_coverage, "curve_components": curve_components,
-               "curve_selection": curve_selection}
+               "curve_selection": curve_selection,
+               "regime_classifier": bool(regime_classifier)}
     candidates = list(dict.fromkeys(kernels)) if kernels else []
     unknown = [k for k in candidates if k not in KERNELS]
     if unknown:
@@ -273,12 +278,14 @@ def _select_kernel(
 
 
 def _model_settings(est: Any, target_coverage: float, curve_components: int,
-                    curve_selection: str, kernel_candidates: list[str] | None) -> dict[str, Any]:
+                    curve_selection: str, kernel_candidates: list[str] | None,
+                    regime_classifier: bool) -> dict[str, Any]:
     """The settings a model records (and hashes): the estimator's and the training's."""
     settings = {k: list(v) if isinstance(v, tuple) else v for k, v in est.get_params().items()}
     settings["target_coverage"] = target_coverage
     settings["curve_components"] = curve_components
     settings["curve_selection"] = curve_selection
+    settings["regime_classifier"] = regime_classifier
     if kernel_candidates:
         settings["kernel_candidates"] = list(kernel_candidates)
     return settings
@@ -286,10 +293,12 @@ def _model_settings(est: Any, target_coverage: float, curve_components: int,
 
 def _train_one(
     data: CurveTable, est: Any, *, target_coverage: float, curve_components: int,
-    curve_selection: str, kernel_candidates: list[str] | None = None,
+    curve_selection: str, regime_classifier: bool, kernel_candidates: list[str] | None = None,
 ) -> tuple[SurrogateModel, Any]:
     """Fit, calibrate and measure one surrogate with the (unfitted) estimator ``est``; the
-    kernel candidates it was chosen from, if any, are part of its settings (and hash)."""
+    kernel candidates it was chosen from, if any, and whether a regime classifier is to be
+    fitted (by :func:`train_surrogate`, after the kernel choice) are part of its settings (and
+    hash)."""
     est.fit(data.inputs, data.params)
     transforms = est.output_transforms_
 
@@ -334,7 +343,7 @@ def _train_one(
                                  "curve and band come from the sigmoid of (a, b, t0)"}
 
     settings = _model_settings(est, target_coverage, curve_components, curve_selection,
-                               kernel_candidates)
+                               kernel_candidates, regime_classifier)
     settings_text = json.dumps(settings, sort_keys=True, separators=(",", ":"))
     gps = est.to_numpy()
     metadata: dict[str, Any] = {
@@ -393,17 +402,20 @@ def train(
     validation: Any = None,
     curve_components: int = CURVE_COMPONENTS,
     kernels: Sequence[str] | None = None,
+    regime_classifier: bool = REGIME_CLASSIFIER,
     **settings: Any,
 ) -> tuple[SurrogateModel, tuple[Path, Path]]:
     """Train on ``data``, write ``out`` (.npz + .json; default: the shipped model's place).
 
     ``settings`` are :class:`~ratheal.surrogate.training.estimator.GPSurrogate` parameters (the
-    curve model uses the same kernel settings); ``kernels`` as in :func:`train_surrogate`.
+    curve model uses the same kernel settings); ``kernels`` and ``regime_classifier`` as in
+    :func:`train_surrogate`.
     """
     from ratheal.surrogate.training.estimator import GPSurrogate
 
     model = train_surrogate(data, validation=validation, estimator=GPSurrogate(**settings),
-                            curve_components=curve_components, kernels=kernels)
+                            curve_components=curve_components, kernels=kernels,
+                            regime_classifier=regime_classifier)
     paths = save_model(model, out)
     model.path = str(paths[1].with_suffix(""))
     return model, paths
