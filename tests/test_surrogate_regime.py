@@ -170,6 +170,13 @@ def test_validate_reports_the_envelope_apart_from_the_band(two_regime):
     assert envelope["band_coverage"] == pytest.approx(
         sum(r["band_coverage"] * r["n_points"] for r in flagged) / points)
     assert envelope["coverage"] >= envelope["band_coverage"]  # the envelope contains the band
+    from ratheal.cli.validate_cmd import validation_lines
+
+    lines = validation_lines(with_classifier, "two-regime")
+    line = next(x for x in lines if x.strip().startswith("outcome envelope"))
+    assert f"on the {len(flagged)} runs near the union/stall boundary" in line
+    assert not any(x.strip().startswith("outcome envelope")
+                   for x in validation_lines(without, "plain"))
 
 
 def test_artifact_round_trip_keeps_the_classifier(two_regime, tmp_path):
