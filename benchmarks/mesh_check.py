@@ -39,17 +39,18 @@ def paired_runs(store: Path, meshes: tuple[str, str]
                 ) -> dict[str, dict[Scenario, tuple[dict[str, Any], dict[str, Any]]]]:
     """``{physics: {scenario: (record at meshes[0], record at meshes[1])}}`` for every design
     with a finished run of a scenario at both resolutions."""
-    by_mesh = [designs_of_store(store, mesh) for mesh in meshes]
-    first: dict[str, dict[Scenario, dict[str, Any]]] = {}
-    for runs in by_mesh[0].values():
+    by_physics: dict[str, dict[Scenario, dict[str, dict[str, Any]]]] = {}
+    for runs in designs_of_store(store).values():  # the store is read once
         for scenario, record in runs.items():
-            first.setdefault(_physics_key(record), {})[scenario] = record
+            mesh = record["settings"]["mesh"]["resolution"]
+            if mesh in meshes:
+                by_physics.setdefault(_physics_key(record), {}).setdefault(
+                    scenario, {})[mesh] = record
     pairs: dict[str, dict[Scenario, tuple[dict[str, Any], dict[str, Any]]]] = {}
-    for runs in by_mesh[1].values():
-        for scenario, record in runs.items():
-            key = _physics_key(record)
-            if scenario in first.get(key, {}):
-                pairs.setdefault(key, {})[scenario] = (first[key][scenario], record)
+    for key, scenarios in by_physics.items():
+        for scenario, records in scenarios.items():
+            if len(records) == 2:
+                pairs.setdefault(key, {})[scenario] = (records[meshes[0]], records[meshes[1]])
     return pairs
 
 
