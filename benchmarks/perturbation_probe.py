@@ -4,7 +4,7 @@ A mesh check compares one run per mesh. If a relative change of 1e-6 in the load
 anything a researcher could know) already moves Kc by several % of intact, differences of that
 size between two meshes say nothing about the mesh. This script runs one scenario with a
 setting multiplied by ``1 + rel`` and writes the curve as JSON, so ``--compare`` can report the
-largest |ΔKc| between any two such files (or stored runs exported the same way).
+largest |ΔKc| between any two such files.
 
 Run: python benchmarks/perturbation_probe.py --model-version 4 --resolution default
          --setting load.moment_x_bw_mm --rel 1e-6 --out a.json
@@ -25,17 +25,10 @@ import numpy as np
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.settings import MeshSettings
-from ratheal.training_data.calibration_variables import with_setting
+from ratheal.training_data.calibration_variables import get_setting, with_setting
 
 #: Days whose Kc is printed.
 SHOWN_DAYS = (14, 35, 56, 70, 84)
-
-
-def _value(settings: object, dotted: str) -> float:
-    obj = settings
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
 
 
 def run(args: argparse.Namespace) -> None:
@@ -43,8 +36,7 @@ def run(args: argparse.Namespace) -> None:
     warnings.filterwarnings("ignore")
     settings = model_version_settings(args.model_version).replace(
         mesh=MeshSettings(args.resolution))
-    base = _value(settings, args.setting)
-    value = base * (1.0 + args.rel)
+    value = float(get_setting(settings, args.setting)) * (1.0 + args.rel)
     settings = with_setting(settings, args.setting, value)
     scenario = Scenario(args.bodyweight, args.kax, args.gap)
     start = time.perf_counter()
