@@ -4,12 +4,14 @@ Reads the run records of a ``ratheal calibrate`` store (also while the calibrati
 running: designs whose runs are not all stored are left out), groups them by design (the
 settings hash of the runs), scores each design with ``score_curves`` and prints one row per
 design, best first: the values of the varied settings, Kc and gap tissue per target, the
-score and whether every band and tissue criterion holds.
+score and whether every band and tissue criterion holds. ``--where`` keeps only the designs
+whose settings have a given value (e.g. one rule family of a store that holds several).
 
 Usage::
 
     python benchmarks/calibration_table.py --store data/calibration/proportional-v4 \
-        --targets examples/calibration_targets_paper.csv [--resolution coarse]
+        --targets examples/calibration_targets_paper.csv [--resolution coarse] \
+        [--where rules.stimulus_radius_mm=1.0]
 """
 
 from __future__ import annotations
@@ -49,12 +51,41 @@ def designs_of_store(store: Path, resolution: str | None = None
     return designs
 
 
+def matches(flat: dict[str, Any], where: list[str]) -> bool:
+    """Whether the flattened settings ``flat`` hold every ``NAME=VALUE`` of ``where``.
+
+    Numbers compare as numbers (``1`` matches ``1.0``), other values as text.
+
+    Raises
+    ------
+    SystemExit
+        For an item without ``=`` or a name that the settings do not have.
+    """
+    for item in where:
+        name, sep, wanted = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--where {item!r}: expected NAME=VALUE")
+        if name not in flat:
+            raise SystemExit(f"--where: no setting {name!r} (e.g. rules.stimulus_radius_mm)")
+        value = flat[name]
+        try:
+            if float(value) != float(wanted):
+                return False
+        except (TypeError, ValueError):
+            if str(value) != wanted:
+                return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--store", type=Path, required=True)
     parser.add_argument("--targets", type=Path, required=True)
     parser.add_argument("--resolution", default=None,
                         help="only the runs at this mesh resolution (a store may hold several)")
+    parser.add_argument("--where", action="append", default=[], metavar="NAME=VALUE",
+                        help="only the designs whose setting NAME (dotted, e.g. "
+                             "rules.stimulus_radius_mm) has VALUE; repeatable")
     args = parser.parse_args(argv)
     targets = read_targets(args.targets)
     rows = []
@@ -64,9 +95,11 @@ def main(argv: list[str] | None = None) -> int:
         flat = [{} for _ in runs]
         for out, record in zip(flat, runs.values(), strict=True):
             _flatten("", record["settings"], out)
-        rows.append((runs, flat[0]))
+        if matches(flat[0], args.where):
+            rows.append((runs, flat[0]))
     if not rows:
-        print("no design has all its runs stored yet")
+        print("no design has all its runs stored yet" if not args.where
+              else "no design with all its runs stored matches --where")
         return 0
     varied = sorted(k for k in rows[0][1] if len({str(f.get(k)) for _, f in rows}) > 1)
     table = []
