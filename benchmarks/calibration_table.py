@@ -51,20 +51,34 @@ def designs_of_store(store: Path, resolution: str | None = None
     return designs
 
 
-def matches(flat: dict[str, Any], where: list[str]) -> bool:
-    """Whether the flattened settings ``flat`` hold every ``NAME=VALUE`` of ``where``.
+def parse_where(items: list[str]) -> list[tuple[str, str]]:
+    """The ``(name, value)`` pairs of ``--where NAME=VALUE`` items.
+
+    Raises
+    ------
+    SystemExit
+        For an item without ``=``.
+    """
+    pairs = []
+    for item in items:
+        name, sep, wanted = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--where {item!r}: expected NAME=VALUE")
+        pairs.append((name, wanted))
+    return pairs
+
+
+def matches(flat: dict[str, Any], where: list[tuple[str, str]]) -> bool:
+    """Whether the flattened settings ``flat`` hold every ``(name, value)`` of ``where``.
 
     Numbers compare as numbers (``1`` matches ``1.0``), other values as text.
 
     Raises
     ------
     SystemExit
-        For an item without ``=`` or a name that the settings do not have.
+        For a name that the settings do not have.
     """
-    for item in where:
-        name, sep, wanted = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--where {item!r}: expected NAME=VALUE")
+    for name, wanted in where:
         if name not in flat:
             raise SystemExit(f"--where: no setting {name!r} (e.g. rules.stimulus_radius_mm)")
         value = flat[name]
@@ -87,16 +101,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="only the designs whose setting NAME (dotted, e.g. "
                              "rules.stimulus_radius_mm) has VALUE; repeatable")
     args = parser.parse_args(argv)
+    where = parse_where(args.where)
     targets = read_targets(args.targets)
     rows = []
     for runs in designs_of_store(args.store, args.resolution).values():
         if set(targets.scenarios) - set(runs):
             continue
-        flat = [{} for _ in runs]
-        for out, record in zip(flat, runs.values(), strict=True):
-            _flatten("", record["settings"], out)
-        if matches(flat[0], args.where):
-            rows.append((runs, flat[0]))
+        flat: dict[str, Any] = {}  # the runs of a design share its settings (one hash)
+        _flatten("", next(iter(runs.values()))["settings"], flat)
+        if matches(flat, where):
+            rows.append((runs, flat))
     if not rows:
         print("no design has all its runs stored yet" if not args.where
               else "no design with all its runs stored matches --where")
