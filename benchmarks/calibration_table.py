@@ -51,6 +51,11 @@ def designs_of_store(store: Path, resolution: str | None = None
     return designs
 
 
+def _cell(value: Any) -> str:
+    """A table cell: numbers to four significant digits, choices (text) as they are."""
+    return f"{value:.4g}" if isinstance(value, int | float) else str(value)
+
+
 def parse_where(items: list[str]) -> list[tuple[str, str]]:
     """The ``(name, value)`` pairs of ``--where NAME=VALUE`` items.
 
@@ -130,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
                             "all criteria"]) + " |")
     print("|---" * (len(head) + len(per_target) + 3) + "|")
     for score_value, flat, runs, score in table:
-        cells = [f"{flat[k]:.4g}" for k in varied]
+        cells = [_cell(flat.get(k)) for k in varied]
         cells += [f"{k:.1f}" for k in score["kc_sim"]]
         gap = []
         for scenario in sorted(runs, key=lambda s: -s.kax_n_per_mm):
