@@ -176,7 +176,7 @@ def calibrate_command(
     result = _search(target_set, designs, bounds, seed, designs_from, rounds, per_round,
                      acquisition, options)
     if output_format == "table":
-        emit_text(_table(result, designs, target_set, top))
+        emit_text(_table(result, target_set, top))
     elif output_format == "csv":
         from ratheal.training_data.calibration_output import ranking_rows
 
@@ -265,15 +265,17 @@ def _ranking_dicts(result: Any, top: int) -> list[dict[str, Any]]:
     return out
 
 
-def _table(result: Any, designs: int, target_set: Any, top: int) -> list[str]:
-    """The table output."""
+def _table(result: Any, target_set: Any, top: int) -> list[str]:
+    """The table output (the design count is that of the designs run, which with
+    ``--designs-from`` is the file's rows, not ``--designs``)."""
     from ratheal.training_data.thresholds import THRESHOLDS, design_variables
 
     info = result.info
     names = design_variables(result.ranking[0].thresholds) if result.ranking else THRESHOLDS
     scored = sum(1 for d in result.ranking if d.status == "done")
     lines = [
-        f"calibration {info['tag']}: {designs} designs × {len(target_set.scenarios)} scenarios "
+        f"calibration {info['tag']}: {info['designs_run']} designs × "
+        f"{len(target_set.scenarios)} scenarios "
         f"= {info['runs_total']} runs ({info['runs_skipped']} already stored, "
         f"{info['runs_ran_done']} done and {info['runs_ran_failed']} failed now; "
         f"{info['wall_seconds']:.1f} s); {len(target_set)} targets; {scored} designs scored",

@@ -203,3 +203,12 @@ def test_guided_calibrate_command_varies_the_moment_and_resumes(tmp_path):
     assert data["runs"] == {"runs_total": 4, "runs_skipped": 4, "runs_ran_done": 0,
                             "runs_ran_failed": 0}
     assert data["best"]["thresholds"] == pytest.approx(best["best"]["thresholds"], rel=1e-6)
+    # the table counts the designs read from the file (its 10 rows), not --designs' default
+    table = list(confirm)
+    while "--designs" in table:
+        cut = table.index("--designs")
+        del table[cut:cut + 2]
+    table[table.index("json")] = "table"
+    result = runner.invoke(app_module.app, table)
+    assert result.exit_code == 0, result.output
+    assert "10 designs × 2 scenarios = 20 runs (20 already stored" in result.output
