@@ -39,7 +39,7 @@ from ratheal.fe_core.operator import ElasticityOperator
 from ratheal.fe_core.progenitors import ProgenitorField
 from ratheal.fe_core.provenance import code_revision, package_versions
 from ratheal.fe_core.result import REGIONS, HealingResult
-from ratheal.fe_core.rules import stimuli, update_concentrations
+from ratheal.fe_core.rules import formation_masks, stimuli, update_concentrations
 from ratheal.fe_core.scenario import Scenario
 from ratheal.fe_core.settings import ModelSettings, settings_hash, settings_to_dict
 from ratheal.fe_core.smoothing import neighbourhood_average_matrix
@@ -121,7 +121,8 @@ class HealingModel:
             self.mesh.nodes, healing_corners, np.intersect1d(cortex_nodes, healing_corners),
             cells)
         self.bone_diffusion = None if spreading == 0 else BoneDiffusion(
-            self.mesh.nodes, healing_corners, volumes[self.healing], spreading)
+            self.mesh.nodes, healing_corners, volumes[self.healing], spreading,
+            gate=s.rules.bone_diffusion_gate)
 
     def formation_capacity(self) -> np.ndarray | None:
         """Advance the progenitor field by a day; its element means (None without it)."""
@@ -223,7 +224,9 @@ def simulate(
             c_bone, c_cart = update_concentrations(c_bone, c_cart, ev, ed, settings.rules,
                                                    formation_capacity=model.formation_capacity())
             if model.bone_diffusion is not None:
-                c_bone, c_cart = model.bone_diffusion.step(c_bone, c_cart)
+                window = (formation_masks(ev, ed, settings.rules)[1]
+                          if model.bone_diffusion.gate == "bone_window" else None)
+                c_bone, c_cart = model.bone_diffusion.step(c_bone, c_cart, window)
         t_update += time.perf_counter() - mark
         if progress is not None:
             progress(day, days)

@@ -62,7 +62,7 @@ VERSION_3 = ModelSettings(
         resorption="outside_own_window", understimulated_bone="resorbed",
         stimulus_radius_mm=0.0, stimulus_average_scope="healing_region",
         rate_ramp_fraction=0.0, progenitor_diffusion_mm2_per_day=0.0, rate_scaling="absolute",
-        bone_diffusion_mm2_per_day=0.0),
+        bone_diffusion_mm2_per_day=0.0, bone_diffusion_gate="everywhere"),
 )
 
 #: Model version 4, a candidate that is not the default [assume: ratheal's calibration of

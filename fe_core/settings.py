@@ -262,6 +262,13 @@ class RuleSettings:
     #: neighbouring healing elements after each day's update (∂c/∂t = D∇²c, finite volumes,
     #: bone conserved; ``fe_core.tissue_diffusion``). 0 = no spreading (the paper's rule).
     bone_diffusion_mm2_per_day: float = 0.0
+    #: Where bone diffusion may carry bone [assume]: "everywhere" (every face between two
+    #: healing elements); "bone_window" (only across a face between two elements whose
+    #: day's stimuli are both in the bone window, so bone spreads only where the mechanics
+    #: allow bone); "hard_tissue" (each face weighted by the smaller of the two elements'
+    #: c_bone + c_cart, so bone advances through bone and cartilage but not through connective
+    #: tissue: an endochondral front). Ignored without bone diffusion.
+    bone_diffusion_gate: Literal["everywhere", "bone_window", "hard_tissue"] = "everywhere"
 
     @property
     def ev_bone_low(self) -> float:
@@ -286,6 +293,7 @@ PAPER_RAT_THRESHOLDS = RuleSettings(
     resorption="outside_own_window", understimulated_bone="resorbed", stimulus_radius_mm=0.0,
     stimulus_average_scope="healing_region", rate_ramp_fraction=0.0,
     progenitor_diffusion_mm2_per_day=0.0, rate_scaling="absolute", bone_diffusion_mm2_per_day=0.0,
+    bone_diffusion_gate="everywhere",
 )
 
 
@@ -384,6 +392,7 @@ HASH_NEUTRAL_VALUES: dict[tuple[str, str], Any] = {
     ("rules", "progenitor_diffusion_mm2_per_day"): 0.0,
     ("rules", "rate_scaling"): "absolute",
     ("rules", "bone_diffusion_mm2_per_day"): 0.0,
+    ("rules", "bone_diffusion_gate"): "everywhere",
     ("fixator", "pin_tie_layers"): "within_radius",
 }
 

@@ -9,18 +9,30 @@ flux is D A / d (c_j − c_i) (the two-point flux), so the step matrix is an M-m
 conserved and every concentration stays in [0, 1]. Where the bone that arrives and the
 cartilage already there exceed the element, bone takes the cartilage's room (endochondral
 ossification, as in the daily update).
+
+``RuleSettings.bone_diffusion_gate`` [assume] limits where bone may travel by weighting each
+face's flux with a mobility in [0, 1] that is recomputed every day: "everywhere" (1 on every
+face, one factorization for the run), "bone_window" (1 across a face whose two elements both
+have the day's stimuli in the bone window, else 0) or "hard_tissue" (the smaller of the two
+elements' c_bone + c_cart). The weighted matrix is still an M-matrix, so bone stays conserved
+and in [0, 1].
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
-from ratheal.fe_core.errors import require_positive
+from ratheal.fe_core.errors import InputError, RathealError, require_positive
 
-__all__ = ["face_transmissibilities", "BoneDiffusion"]
+__all__ = ["face_transmissibilities", "BoneDiffusion", "DIFFUSION_GATES"]
+
+#: The values of ``RuleSettings.bone_diffusion_gate``.
+DIFFUSION_GATES = ("everywhere", "bone_window", "hard_tissue")
 
 _FACES = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
 
@@ -66,20 +78,52 @@ class BoneDiffusion:
     diffusion_mm2_per_day : float
         D > 0.
     dt_days : float
+    gate : str
+        One of :data:`DIFFUSION_GATES` (module docstring).
+
+    Raises
+    ------
+    InputError
+        For D ≤ 0 or an unknown gate.
     """
 
     def __init__(self, nodes_mm: NDArray[np.float64], healing_tets: NDArray[np.int_],
                  volumes_mm3: NDArray[np.float64], diffusion_mm2_per_day: float,
-                 dt_days: float = 1.0) -> None:
+                 dt_days: float = 1.0, gate: str = "everywhere") -> None:
         diffusion_mm2_per_day = require_positive("bone diffusion (mm²/day)", diffusion_mm2_per_day)
-        weights = face_transmissibilities(nodes_mm, healing_tets)
-        laplacian = sparse.diags(np.asarray(weights.sum(axis=1)).ravel()) - weights
+        if gate not in DIFFUSION_GATES:
+            raise InputError(f"unknown bone_diffusion_gate {gate!r}; choose "
+                             + ", ".join(DIFFUSION_GATES))
+        self.gate = gate
+        self._weights = face_transmissibilities(nodes_mm, healing_tets).tocoo()
         self._volumes = np.asarray(volumes_mm3, dtype=float)
-        system = sparse.diags(self._volumes) + dt_days * diffusion_mm2_per_day * laplacian
-        self._lu = splu(system.tocsc())
+        self._scale = dt_days * diffusion_mm2_per_day
+        self._lu = self._factor(np.ones(self._weights.nnz)) if gate == "everywhere" else None
 
-    def step(self, c_bone: NDArray[np.float64],
-             c_cart: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Spread the bone by one step; cartilage gives up room where bone arrives."""
-        spread = np.clip(self._lu.solve(self._volumes * c_bone), 0.0, 1.0)
+    def _factor(self, mobility: NDArray[np.float64]) -> Any:
+        """LU factors of V + Δt D L with the face weights multiplied by ``mobility``."""
+        w = self._weights
+        n = self._volumes.size
+        weights = sparse.csr_matrix((w.data * mobility, (w.row, w.col)), shape=(n, n))
+        laplacian = sparse.diags(np.asarray(weights.sum(axis=1)).ravel()) - weights
+        return splu((sparse.diags(self._volumes) + self._scale * laplacian).tocsc())
+
+    def step(self, c_bone: NDArray[np.float64], c_cart: NDArray[np.float64],
+             bone_window: NDArray[np.bool_] | None = None
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Spread the bone by one step; cartilage gives up room where bone arrives.
+
+        ``bone_window`` (per element, the day's bone-window mask) is required by the
+        "bone_window" gate and ignored by the others.
+        """
+        lu = self._lu
+        if self.gate == "bone_window":
+            if bone_window is None:
+                raise RathealError("the bone_window gate needs the day's bone-window mask")
+            open_ = np.asarray(bone_window, dtype=float)
+            lu = self._factor(open_[self._weights.row] * open_[self._weights.col])
+        elif self.gate == "hard_tissue":
+            hard = np.clip(np.asarray(c_bone) + np.asarray(c_cart), 0.0, 1.0)
+            lu = self._factor(np.minimum(hard[self._weights.row], hard[self._weights.col]))
+        spread = np.clip(lu.solve(self._volumes * c_bone), 0.0, 1.0)
         return spread, np.minimum(c_cart, 1.0 - spread)

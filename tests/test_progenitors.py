@@ -170,3 +170,54 @@ def test_bone_diffusion_conserves_bone_and_follows_the_step_solution() -> None:
     base = model_version_2_settings()
     spread = base.replace(rules=dataclasses.replace(base.rules, bone_diffusion_mm2_per_day=0.1))
     assert settings_hash(base) == V2_SETTINGS_HASH != settings_hash(spread)
+
+
+def test_gated_bone_diffusion_carries_bone_only_where_its_gate_opens() -> None:
+    # the bar of the test above, bone on x < 2 mm; each gate closes the faces to the right
+    # half in its own way, so no bone may cross x = 2 while bone spreads on the open side
+    nodes, tets = _box_tets(40, 4.0, 0.1)
+    volumes = _tet_volumes(nodes, tets)
+    x = nodes[tets].mean(axis=1)[:, 0]
+    left = x < 1.0
+    bone = np.where(left, 1.0, 0.0)
+    connective_right = np.zeros(len(tets))
+    cases = {
+        # the bone window holds on x < 2 only
+        "bone_window": dict(cartilage=connective_right, window=x < 2.0),
+        # cartilage on 1 ≤ x < 2, connective tissue beyond: hard tissue (bone + cartilage)
+        # ends at x = 2
+        "hard_tissue": dict(cartilage=np.where((x >= 1.0) & (x < 2.0), 0.8, 0.0), window=None),
+    }
+    for gate, case in cases.items():
+        spreading = BoneDiffusion(nodes, tets, volumes, 0.05, dt_days=0.05, gate=gate)
+        b, c = bone.copy(), case["cartilage"].copy()
+        for _ in range(100):                      # 5 days, front width 2√(Dt) = 1 mm
+            b, c = spreading.step(b, c, case["window"])
+        assert np.all(b[x >= 2.0] == 0.0), gate
+        assert (volumes * b).sum() == pytest.approx((volumes * bone).sum(), rel=1e-10), gate
+        assert b[(x > 1.0) & (x < 1.5)].min() > 0.05, gate    # it did spread into 1–2 mm
+    # without a gate the same bone crosses x = 2 mm
+    everywhere = BoneDiffusion(nodes, tets, volumes, 0.05, dt_days=0.05)
+    b = bone.copy()
+    for _ in range(100):
+        b, _c = everywhere.step(b, connective_right)
+    assert b[(x > 2.0) & (x < 2.2)].max() > 1e-3
+    # pure connective tissue everywhere: the hard-tissue gate holds the bone where it is
+    frozen = BoneDiffusion(nodes, tets, volumes, 0.05, gate="hard_tissue")
+    lone = np.zeros(len(tets))
+    lone[0] = 0.5
+    assert np.allclose(frozen.step(lone, connective_right)[0], lone)
+    with pytest.raises(InputError, match="bone_diffusion_gate"):
+        BoneDiffusion(nodes, tets, volumes, 0.05, gate="somewhere")
+    with pytest.raises(RathealError, match="bone-window mask"):
+        BoneDiffusion(nodes, tets, volumes, 0.05, gate="bone_window").step(bone, bone * 0)
+
+
+def test_the_bone_diffusion_gate_enters_the_hash_only_when_it_is_set() -> None:
+    base = ModelSettings()
+    spread = base.replace(rules=dataclasses.replace(base.rules, bone_diffusion_mm2_per_day=0.1))
+    gated = spread.replace(rules=dataclasses.replace(spread.rules,
+                                                     bone_diffusion_gate="hard_tissue"))
+    assert settings_hash(dataclasses.replace(base, rules=dataclasses.replace(
+        base.rules, bone_diffusion_gate="everywhere"))) == settings_hash(base)
+    assert len({settings_hash(base), settings_hash(spread), settings_hash(gated)}) == 3
