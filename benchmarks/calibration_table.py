@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from ratheal.fe_core.scenario import Scenario
+from ratheal.fe_core.settings import HASH_NEUTRAL_VALUES
 from ratheal.training_data.calibration_output import score_curves
 from ratheal.training_data.runs import RunStore
 from ratheal.training_data.targets import read_targets
@@ -32,6 +33,17 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
             _flatten(f"{prefix}.{key}" if prefix else key, inner, out)
     else:
         out[prefix] = value
+
+
+def flat_settings(record: dict[str, Any]) -> dict[str, Any]:
+    """A run record's settings as ``{"section.field": value}``. A field added after the record
+    was written holds its neutral value (``settings.HASH_NEUTRAL_VALUES``), the value that
+    reproduces the record, so old and new records of one rule print and match alike."""
+    flat: dict[str, Any] = {}
+    _flatten("", record["settings"], flat)
+    for (section, name), neutral in HASH_NEUTRAL_VALUES.items():
+        flat.setdefault(f"{section}.{name}", neutral)
+    return flat
 
 
 def designs_of_store(store: Path, resolution: str | None = None
@@ -112,8 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     for runs in designs_of_store(args.store, args.resolution).values():
         if set(targets.scenarios) - set(runs):
             continue
-        flat: dict[str, Any] = {}  # the runs of a design share its settings (one hash)
-        _flatten("", next(iter(runs.values()))["settings"], flat)
+        flat = flat_settings(next(iter(runs.values())))  # a design's runs share its settings
         if matches(flat, where):
             rows.append((runs, flat))
     if not rows:

@@ -131,6 +131,16 @@ class HealingModel:
         self.progenitors.step()
         return self.progenitors.element_values()
 
+    def spread_bone(self, c_bone: np.ndarray, c_cart: np.ndarray, ev: np.ndarray,
+                    ed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One day of bone diffusion after the update (unchanged without it); the
+        bone-window gate opens where the day's stimuli ``ev``, ``ed`` are in the bone window."""
+        if self.bone_diffusion is None:
+            return c_bone, c_cart
+        window = (formation_masks(ev, ed, self.settings.rules)[1]
+                  if self.bone_diffusion.gate == "bone_window" else None)
+        return self.bone_diffusion.step(c_bone, c_cart, window)
+
     def stimuli(self, strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """εv, εd the rules see in each healing element (averaged over the stimulus radius)."""
         ev, ed = stimuli(strain[self.healing], self.settings.rules)
@@ -223,10 +233,7 @@ def simulate(
         if day < days:
             c_bone, c_cart = update_concentrations(c_bone, c_cart, ev, ed, settings.rules,
                                                    formation_capacity=model.formation_capacity())
-            if model.bone_diffusion is not None:
-                window = (formation_masks(ev, ed, settings.rules)[1]
-                          if model.bone_diffusion.gate == "bone_window" else None)
-                c_bone, c_cart = model.bone_diffusion.step(c_bone, c_cart, window)
+            c_bone, c_cart = model.spread_bone(c_bone, c_cart, ev, ed)
         t_update += time.perf_counter() - mark
         if progress is not None:
             progress(day, days)
