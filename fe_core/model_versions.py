@@ -65,20 +65,21 @@ VERSION_3 = ModelSettings(
         bone_diffusion_mm2_per_day=0.0, bone_diffusion_gate="everywhere"),
 )
 
-#: Model version 4, a candidate that is not the default [assume: ratheal's calibration of
-#: proportional rates against the paper's calibration outcomes, docs/CALIBRATION.md §3 row 18;
-#: it misses the mesh check there]: 7 % a day of the room left or
-#: of the tissue present ("proportional" rates) with graded rates (ramp fraction 0.174), its own
-#: four thresholds, a larger moment normal to the fixator plane, a longer healing region and a
-#: softer initial connective tissue. Built from version 3, so every other setting is version
-#: 3's; the values are those of the calibration design as run (seven significant digits).
+#: Model version 4 [assume: ratheal's calibration of proportional rates with bone diffusion
+#: against the paper's calibration outcomes at the default mesh, docs/CALIBRATION.md §3 row 23;
+#: default against fine mesh within 4.1 % of intact]: 7 % a day of the room left or of the
+#: tissue present ("proportional" rates) with graded rates (ramp fraction 0.174), woven bone
+#: that spreads by diffusion (0.116 mm²/day), its own four thresholds, a larger moment normal to
+#: the fixator plane, a longer healing region and a softer initial connective tissue. Built from
+#: version 3, so every other setting is version 3's; the values are those of the calibration
+#: design as run (seven significant digits).
 VERSION_4 = dataclasses.replace(
     VERSION_3,
     rules=dataclasses.replace(
         VERSION_3.rules, rate_scaling="proportional", rate_ramp_fraction=0.1737041,
-        ev_cart_low=-0.1156699, ev_cart_high=-0.0156852, ed_cart_high=0.3004691,
-        ed_bone_high=0.1963416),
-    load=dataclasses.replace(VERSION_3.load, moment_x_bw_mm=37.7123879),
+        ev_cart_low=-0.1053218, ev_cart_high=-0.0109525, ed_cart_high=0.2314134,
+        ed_bone_high=0.1982397, bone_diffusion_mm2_per_day=0.1156386),
+    load=dataclasses.replace(VERSION_3.load, moment_x_bw_mm=91.6772877),
     geometry=dataclasses.replace(VERSION_3.geometry, healing_semi_axis_base_mm=5.6601264),
     materials=dataclasses.replace(VERSION_3.materials,
                                   healing_connective=TissueProperties(0.0203324, 0.30)),

@@ -1,7 +1,7 @@
 """FE model version 4 is the calibrated design, and it reproduces its calibration runs.
 
-The calibration of version 4 (docs/CALIBRATION.md §3 row 18) stored its runs as records in
-``data/calibration/proportional-v4/runs/``, computed by ``ratheal calibrate``. The version-4
+The calibration of version 4 (docs/CALIBRATION.md §3 row 23) stored its runs as records in
+``data/calibration/bone-diffusion-v4/runs/``, computed by ``ratheal calibrate``. The version-4
 preset must have exactly the settings of the chosen design (the records' settings hash, at the
 coarse and the default mesh), and a fresh coarse simulation must give the recorded Kc and gap
 tissue of the calibration scenarios (400 g, 1 mm; rigid 102 N/mm, flexible 30 N/mm).
@@ -18,14 +18,14 @@ from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.settings import MeshSettings, settings_hash
 from ratheal.training_data.runs import RunStore
 
-STORE = Path(__file__).resolve().parents[1] / "data" / "calibration" / "proportional-v4"
+STORE = Path(__file__).resolve().parents[1] / "data" / "calibration" / "bone-diffusion-v4"
 RIGID, FLEXIBLE = Scenario(400.0, 102.0, 1.0), Scenario(400.0, 30.0, 1.0)
 #: Allowed |Kc − recorded| in % of intact. The records were computed by workers with one
-#: math-library thread each; measured, a run with two threads differs from them by up to 1e-9 %
-#: of intact for the rigid case and up to 0.0116 % for the flexible one (2026-12-18, PARDISO): a
-#: rounding difference lets an element cross a threshold a day apart. 0.1 % of intact (the
-#: issue's own "same curves" criterion for speed-ups) is 8.6 times that and 300 times smaller
-#: than the 29-point day-35 difference between model versions 3 and 4.
+#: math-library thread each; a run with two threads may differ from them by a rounding
+#: difference that lets an element cross a threshold a day apart (measured on an earlier
+#: proportional-rule design: up to 0.0116 % of intact, 2026-12-18, PARDISO). 0.1 % of intact
+#: is 8.6 times that and 300 times smaller than the 32-point day-35 difference between model
+#: versions 3 and 4 (flexible fixation, default mesh).
 KC_TOLERANCE_PERCENT = 0.1
 #: Allowed |fraction − recorded| of the gap's tissue fractions on day 35 (volume fractions;
 #: measured with two threads: up to 2.5e-7).
