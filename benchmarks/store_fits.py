@@ -18,32 +18,27 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from calibration_table import designs_of_store
 
 from ratheal.training_data.fitting import fit_sigmoid
-from ratheal.training_data.runs import RunStore
 
 
 def fit_rows(store: Path, resolution: str | None) -> list[dict[str, float | bool]]:
     """One dict per done run of ``store`` (at ``resolution``, if given), sorted by scenario."""
-    runs = RunStore(store)
     rows = []
-    for record in runs.read_many(runs.keys()).values():
-        if record["status"] != "done":
-            continue
-        if resolution and record["settings"]["mesh"]["resolution"] != resolution:
-            continue
-        kc_percent = np.asarray(record["result"]["kc_percent"], dtype=float)
-        days = np.asarray(record["result"]["days"], dtype=float)
-        fit = fit_sigmoid(days, kc_percent)
-        scenario = record["scenario"]
-        rows.append({
-            "bodyweight_g": scenario["bodyweight_g"], "gap_mm": scenario["gap_mm"],
-            "kax_n_per_mm": scenario["kax_n_per_mm"],
-            "kc35_percent": float(np.interp(35.0, days, kc_percent)),
-            "kc_last_percent": float(kc_percent[-1]),
-            "t_heal_days": fit.t_heal_days, "healed": fit.healed,
-            "fit_max_error_percent": fit.max_abs_error,
-            "wall_seconds": record["wall_seconds"]})
+    for runs in designs_of_store(store, resolution).values():
+        for scenario, record in runs.items():
+            days = np.asarray(record["result"]["days"], dtype=float)
+            kc_percent = np.asarray(record["result"]["kc_percent"], dtype=float)
+            fit = fit_sigmoid(days, kc_percent)
+            rows.append({
+                "bodyweight_g": scenario.bodyweight_g, "gap_mm": scenario.gap_mm,
+                "kax_n_per_mm": scenario.kax_n_per_mm,
+                "kc35_percent": float(np.interp(35.0, days, kc_percent)),
+                "kc_last_percent": float(kc_percent[-1]),
+                "t_heal_days": fit.t_heal_days, "healed": fit.healed,
+                "fit_max_error_percent": fit.max_abs_error,
+                "wall_seconds": record["wall_seconds"]})
     return sorted(rows, key=lambda r: (r["bodyweight_g"], r["gap_mm"], r["kax_n_per_mm"]))
 
 
