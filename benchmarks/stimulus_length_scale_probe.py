@@ -5,14 +5,14 @@ ties Kc(t) differed by 7–12 % of intact between the default and the fine mesh:
 resolves higher strain peaks, so tissues differentiate elsewhere.
 ``RuleSettings.stimulus_radius_mm`` gives the rules a length scale (each healing element sees
 the volume-weighted mean of εv and εd over the healing elements within the radius;
-``fe_core.smoothing``). This script runs the default model with the radii given, at the mesh
-levels given, and prints the largest difference of Kc(t) between consecutive levels; ``--set
-rules.FIELD=VALUE`` changes other rule settings (e.g. the thresholds of a calibration screen),
-so the same script checks a calibrated length scale.
+``fe_core.smoothing``). This script runs the default model (or ``--model-version V``)
+with the radii given, at the mesh levels given, and prints the largest difference of Kc(t)
+between consecutive levels; ``--set rules.FIELD=VALUE`` changes other rule settings (e.g. the
+thresholds of a calibration screen), so the same script checks a calibrated length scale.
 
 Run: python benchmarks/stimulus_length_scale_probe.py [--radius 0 0.5 1.0]
      [--levels coarse default fine] [--kax 30] [--days 84] [--json OUT.json]
-     [--set rules.ev_cart_high=-0.02 ...]
+     [--set rules.ev_cart_high=-0.02 ...] [--model-version 3]
 """
 
 from __future__ import annotations
@@ -27,12 +27,15 @@ import numpy as np
 from calibration_screen import apply_changes  # the sibling script (benchmarks/)
 
 from ratheal.fe_core import Scenario, simulate
+from ratheal.fe_core.model_versions import model_version_settings
 from ratheal.fe_core.settings import MeshSettings, ModelSettings
 
 
-def rule_settings(radius_mm: float, changes: list[str]) -> ModelSettings:
-    """Default settings with the stimulus radius and 'section.field=value' changes."""
-    base = ModelSettings()
+def rule_settings(radius_mm: float, changes: list[str],
+                  model_version: str | None = None) -> ModelSettings:
+    """Settings of the model version (default: the current one) with the stimulus radius and
+    'section.field=value' changes."""
+    base = model_version_settings(model_version)
     base = base.replace(rules=dataclasses.replace(base.rules, stimulus_radius_mm=radius_mm))
     return apply_changes(base, changes)
 
@@ -47,6 +50,8 @@ def main() -> None:
     parser.add_argument("--days", type=int, default=84)
     parser.add_argument("--json", help="also write the curves to this JSON file")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")
+    parser.add_argument("--model-version", default=None,
+                        help="named FE model version (default: the current one)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     record: dict[str, dict[str, list[float]]] = {}
@@ -55,7 +60,7 @@ def main() -> None:
             curves = {}
             for level in args.levels:
                 start = time.perf_counter()
-                settings = rule_settings(radius, args.set).replace(
+                settings = rule_settings(radius, args.set, args.model_version).replace(
                     mesh=MeshSettings(level), days=args.days)
                 result = simulate(Scenario(args.bodyweight, kax, args.gap), settings)
                 curves[level] = np.array(result.kc_percent)

@@ -13,8 +13,9 @@ __all__ = ["package_versions", "installed_versions", "code_revision", "MODEL_VER
 #: Version of the healing model's numerics; part of every run key. Bump it whenever a change
 #: alters simulated curves, so that stored runs are not mistaken for current ones.
 #: 2: calibrated defaults (docs/CALIBRATION.md), Schur solves; 3: one tied node layer per pin
-#: (``FixatorSettings.pin_tie_layers = "nearest_layer"``, docs/FE_CORE.md §10).
-MODEL_VERSION = "3"
+#: (``FixatorSettings.pin_tie_layers = "nearest_layer"``, docs/FE_CORE.md §10); 4: proportional
+#: rates with bone diffusion, recalibrated (docs/CALIBRATION.md §3 row 23, docs/MODEL.md §12).
+MODEL_VERSION = "4"
 
 _PACKAGES = ("ratheal", "numpy", "scipy", "pypardiso", "mkl", "scikit-learn", "pandas")
 

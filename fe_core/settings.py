@@ -73,12 +73,13 @@ class MaterialSettings:
     #: bending test (the paper's fit of model 3).
     connective: TissueProperties = TissueProperties(1.0, 0.30)
     #: Connective tissue of the healing simulation (the initial healing-region tissue and the
-    #: connective share of every mixture): E = 0.0358 MPa [assume: calibrated with the thresholds
-    #: and the moment, docs/CALIBRATION.md §1], ν = 0.30 [lit]. With 1 MPa the Ø 10 mm healing
-    #: region carries 19–70 % of the axial load at day 0 (the paper's IFM = 6·BW/Kax is missed
-    #: by up to 70 %); the paper's model-3 fit cannot tell 0.01 from 1 MPa (Kc 24.0 vs 25.0 %).
+    #: connective share of every mixture): E = 0.0203324 MPa [assume: calibrated with the
+    #: thresholds, the moment and the rule's own parameters, docs/CALIBRATION.md §3 row 23;
+    #: model version 3: 0.0358 MPa, §1], ν = 0.30 [lit]. With 1 MPa the Ø 10 mm healing region
+    #: carries 19–70 % of the axial load at day 0 (the paper's IFM = 6·BW/Kax is missed by up
+    #: to 70 %); the paper's model-3 fit cannot tell 0.01 from 1 MPa (Kc 24.0 vs 25.0 %).
     #: None: use ``connective``.
-    healing_connective: TissueProperties | None = TissueProperties(0.0358, 0.30)
+    healing_connective: TissueProperties | None = TissueProperties(0.0203324, 0.30)
     #: Mixture rule for E: "cubic" Σ E_i c_i³ [lit: Simon 2011] or "linear" Σ E_i c_i [assume].
     modulus_rule: Literal["cubic", "linear"] = "cubic"
 
@@ -95,8 +96,9 @@ class GeometrySettings:
     length_mm: float = 24.0
     #: Healing region: ellipsoid of revolution, outer Ø 10 mm [paper].
     healing_outer_radius_mm: float = 5.0
-    #: Axial semi-axis of the healing ellipsoid = base + gap/2 [assume].
-    healing_semi_axis_base_mm: float = 5.0
+    #: Axial semi-axis of the healing ellipsoid = base + gap/2 [assume: calibrated,
+    #: docs/CALIBRATION.md §3 row 23; model version 3: 5 mm].
+    healing_semi_axis_base_mm: float = 5.6601264
     #: Axial semi-axis of the callus ellipsoid of the material models 2 and 3 [assume].
     callus_semi_axis_mm: float = 7.0
 
@@ -170,10 +172,11 @@ class LoadSettings:
     shear_x_bw: float = 0.0
     shear_y_bw: float = 0.0
     #: Bending moment about x (bending in the y–z plane, normal to the fixator's x–z plane),
-    #: 36.5 BW·mm [assume: calibrated with the thresholds, docs/CALIBRATION.md §1; the
-    #: source, Wehner et al. 2010, was not available]. Without it healed bone is below
+    #: 91.68 BW·mm [assume: calibrated with the thresholds and the rule's own parameters,
+    #: docs/CALIBRATION.md §3 row 23; model version 3: 36.5 BW·mm, §1; the source, Wehner et
+    #: al. 2010, was not available]. Without a moment healed bone is below
     #: εd,bone,low = 1000 µε and the callus is resorbed back to ~72 % of intact.
-    moment_x_bw_mm: float = 36.5
+    moment_x_bw_mm: float = 91.6772877
     moment_y_bw_mm: float = 0.0
     torque_bw_mm: float = 0.0
 
@@ -182,16 +185,18 @@ class LoadSettings:
 class RuleSettings:
     """Mechanoregulatory tissue-differentiation rules (docs/MODEL.md §7). Strains are fractions."""
 
-    # The four calibrated thresholds [assume: ratheal's own calibration, docs/CALIBRATION.md §1:
-    # of a 32-design Latin hypercube around the paper's values, sampled together with the moment
-    # and the healing connective tissue, the design that passes four of the five calibration
-    # checks with every trend the paper's way]. The paper's rat values (−5.3 %, −1.2 %, 23 %,
-    # 29 % [paper]) do not reproduce the paper's outcomes with our other assumptions; they are
-    # kept as PAPER_RAT_THRESHOLDS.
-    ev_cart_low: float = -0.0589
-    ev_cart_high: float = -0.0131
-    ed_cart_high: float = 0.3519
-    ed_bone_high: float = 0.3734
+    # The four calibrated thresholds [assume: ratheal's own calibration, docs/CALIBRATION.md §3
+    # row 23: of a Latin hypercube and an emulator round at the default mesh on proportional
+    # rates with bone diffusion, sampled together with the diffusion coefficient and the
+    # moment, the design with the lowest score that passes the mesh check]. The paper's rat
+    # values (−5.3 %, −1.2 %, 23 %, 29 % [paper]) do not reproduce the paper's outcomes with
+    # our other assumptions; they are kept as PAPER_RAT_THRESHOLDS. Model version 3's
+    # (−5.89 %, −1.31 %, 35.19 %, 37.34 %, docs/CALIBRATION.md §1) are spelled out in
+    # ``fe_core.model_versions.VERSION_3``.
+    ev_cart_low: float = -0.1053218
+    ev_cart_high: float = -0.0109525
+    ed_cart_high: float = 0.2314134
+    ed_bone_high: float = 0.1982397
     ed_cart_low: float = 0.0  # [paper, fixed]
     ed_bone_low: float = 1000e-6  # [paper, fixed]
     #: Change of a concentration per day by formation or resorption, 7 % [paper].
@@ -241,8 +246,9 @@ class RuleSettings:
     #: ed_bone_low). Formation thus falls continuously to 0 at the edges and resorption rises
     #: continuously outside them, like the fuzzy-logic rules of the same model family (Simon
     #: et al. 2011, CMBBE 14:79). 0 = the paper's all-or-nothing rule
-    #: (``rules.graded_window_depth``; docs/MODEL.md §7).
-    rate_ramp_fraction: float = 0.0
+    #: (``rules.graded_window_depth``; docs/MODEL.md §7). Default 0.1737041 [assume:
+    #: calibrated, docs/CALIBRATION.md §3 row 23]; model version 3: 0.
+    rate_ramp_fraction: float = 0.1737041
     #: Progenitor-cell diffusion coefficient D, mm²/day [assume; the paper's rules act on each
     #: element's own strain at once]. With D > 0 the formation rates of bone and cartilage are
     #: multiplied by the relative density m ∈ [0, 1] of cells that have reached the element,
@@ -256,12 +262,16 @@ class RuleSettings:
     #: element's volume a day (until full or empty). "proportional": 7 % of the room left
     #: (formation: of 1 − c_bone for bone, of the connective tissue for cartilage) or of the
     #: tissue present (resorption), so concentrations approach their limits exponentially.
-    rate_scaling: Literal["absolute", "proportional"] = "absolute"
+    #: Default "proportional" [assume: no saturation day, hence no kink in the curves,
+    #: docs/CALIBRATION.md §3]; model version 3: "absolute".
+    rate_scaling: Literal["absolute", "proportional"] = "proportional"
     #: Diffusion coefficient of the bone concentration, mm²/day [assume; the paper's
     #: concentrations change only by each element's own stimuli]. With D > 0 bone spreads to
     #: neighbouring healing elements after each day's update (∂c/∂t = D∇²c, finite volumes,
     #: bone conserved; ``fe_core.tissue_diffusion``). 0 = no spreading (the paper's rule).
-    bone_diffusion_mm2_per_day: float = 0.0
+    #: Default 0.1156386 mm²/day [assume: calibrated, docs/CALIBRATION.md §3 row 23]; model
+    #: version 3: 0.
+    bone_diffusion_mm2_per_day: float = 0.1156386
     #: Where bone diffusion may carry bone [assume]: "everywhere" (every face between two
     #: healing elements); "bone_window" (only across a face between two elements whose
     #: day's stimuli are both in the bone window, so bone spreads only where the mechanics

@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from settings_versions import V2_SETTINGS_HASH, model_version_2_settings
 
 from ratheal.fe_core.errors import RathealError
 from ratheal.fe_core.rules import formation_masks, graded_window_depth, update_concentrations
@@ -108,9 +109,15 @@ def test_ramp_fraction_validated_and_hash_neutral_at_zero() -> None:
         update_concentrations([0.0], [0.0], [0.0], [0.01], graded(-0.1))
     with pytest.raises(RathealError, match="rate_ramp_fraction"):
         graded_window_depth([0.0], [0.01], PAPER_RAT_THRESHOLDS)
-    base = RuleSettings()
-    assert settings_hash(dataclasses.replace(base, rate_ramp_fraction=0.0)) == settings_hash(base)
-    assert settings_hash(dataclasses.replace(base, rate_ramp_fraction=0.3)) != settings_hash(base)
+    # 0 (the paper's rule) is left out of the hash: model version 2, which had no such field,
+    # keeps its key; any other value, like the defaults' calibrated fraction, enters it
+    base = model_version_2_settings()
+    assert base.rules.rate_ramp_fraction == 0.0 and settings_hash(base) == V2_SETTINGS_HASH
+    ramped = base.replace(rules=dataclasses.replace(base.rules, rate_ramp_fraction=0.3))
+    assert settings_hash(ramped) != V2_SETTINGS_HASH
+    assert RuleSettings().rate_ramp_fraction > 0
+    assert settings_hash(dataclasses.replace(RuleSettings(), rate_ramp_fraction=0.0)) != (
+        settings_hash(RuleSettings()))
 
 
 def test_graded_preset_is_spelled_out_and_selectable() -> None:

@@ -94,12 +94,13 @@ def test_nearest_layer_ties_make_the_bending_reference_mesh_independent():
         pin_couplings(mesh, bad)
 
 
-def test_one_tied_layer_is_the_default_of_model_version_3():
+def test_one_tied_layer_is_the_pin_tie_since_model_version_3():
     from settings_versions import V2_SETTINGS_HASH, V3_SETTINGS_HASH, model_version_2_settings
 
-    from ratheal.fe_core.provenance import MODEL_VERSION
+    from ratheal.fe_core.model_versions import VERSION_3
     from ratheal.fe_core.settings import settings_hash
 
-    assert ModelSettings().fixator.pin_tie_layers == "nearest_layer" and MODEL_VERSION == "3"
-    assert settings_hash(ModelSettings()) == V3_SETTINGS_HASH  # the key of the new runs
+    assert ModelSettings().fixator.pin_tie_layers == "nearest_layer"
+    assert VERSION_3.fixator.pin_tie_layers == "nearest_layer"
+    assert settings_hash(VERSION_3) == V3_SETTINGS_HASH  # the key of version 3's runs
     assert settings_hash(model_version_2_settings()) == V2_SETTINGS_HASH  # the old key

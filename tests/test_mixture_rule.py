@@ -65,21 +65,21 @@ def test_cubic_and_linear_mixtures_equal_the_hand_values():
 
 
 def test_the_default_healing_connective_tissue_enters_the_mixture_by_its_share():
-    # The defaults' calibrated healing connective tissue (0.0358 MPa, ν 0.30) and cartilage
-    # ν 0.49: c_bone 0.7, c_cart 0.2, c_conn 0.1.
+    # The defaults' calibrated healing connective tissue (0.0203324 MPa, ν 0.30; model version 4,
+    # docs/MODEL.md §4) and cartilage ν 0.49: c_bone 0.7, c_cart 0.2, c_conn 0.1.
     default = MaterialSettings()
-    assert default.healing_connective == TissueProperties(0.0358, 0.30)
+    assert default.healing_connective == TissueProperties(0.0203324, 0.30)
     assert (default.cartilage, default.woven_bone) == (TissueProperties(5.0, 0.49),
                                                        TissueProperties(1000.0, 0.30))
     youngs, poisson = mixture_properties(np.array([0.7]), np.array([0.2]), default)
-    # 0.0358·0.001 + 5·0.008 + 1000·0.343
-    assert youngs[0] == pytest.approx(343.0400358, rel=1e-12)
+    # 0.0203324·0.001 + 5·0.008 + 1000·0.343
+    assert youngs[0] == pytest.approx(343.0400203324, rel=1e-12)
     assert poisson[0] == pytest.approx(0.3 * 0.1 + 0.49 * 0.2 + 0.3 * 0.7, rel=1e-12)  # 0.338
     assert poisson[0] == pytest.approx(0.338, rel=1e-12)
     linear = dataclasses.replace(default, modulus_rule="linear")
-    # 0.0358·0.1 + 5·0.2 + 1000·0.7
+    # 0.0203324·0.1 + 5·0.2 + 1000·0.7
     assert mixture_properties(np.array([0.7]), np.array([0.2]), linear)[0][0] == pytest.approx(
-        701.00358, rel=1e-12)
+        701.00203324, rel=1e-12)
 
 
 def test_the_cubic_rule_is_softer_than_the_linear_one_for_every_true_mixture():

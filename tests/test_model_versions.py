@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from cli_console import assert_input_error, console
-from settings_versions import V3_SETTINGS_HASH
+from settings_versions import V3_SETTINGS_HASH, V4_SETTINGS_HASH
 
 from ratheal.fe_core.errors import InputError
 from ratheal.fe_core.model_versions import (
@@ -25,14 +25,16 @@ from ratheal.training_data.provenance import model_version, run_key
 TABLES = Path(__file__).resolve().parents[1] / "training_data" / "data"
 
 
-def test_version_3_is_the_settings_of_the_shipped_version_3_runs():
-    """The version-3 preset has the settings hash recorded for the runs of version 3 (a
-    literal, and the shipped table's provenance when the table is of version 3), so
-    ``--model-version 3`` recomputes exactly those runs whatever the defaults are."""
-    assert settings_hash(model_version_settings("3")) == V3_SETTINGS_HASH
+@pytest.mark.parametrize("version, recorded_hash",
+                         [("3", V3_SETTINGS_HASH), ("4", V4_SETTINGS_HASH)])
+def test_each_version_keeps_the_settings_hash_of_its_runs(version, recorded_hash):
+    """Each preset has the settings hash recorded for its runs (a literal, and the shipped
+    table's provenance when the table is of that version), so ``--model-version N``
+    recomputes exactly those runs whatever the defaults are."""
+    assert settings_hash(model_version_settings(version)) == recorded_hash
     provenance = json.loads((TABLES / "train.provenance.json").read_text())
-    if provenance["model_version"] == "3":
-        assert provenance["settings_hash"] == V3_SETTINGS_HASH
+    if provenance["model_version"] == version:
+        assert provenance["settings_hash"] == recorded_hash
 
 
 def test_the_default_version_is_a_named_version_with_the_default_settings():

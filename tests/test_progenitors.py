@@ -17,9 +17,10 @@ from settings_versions import V2_SETTINGS_HASH, model_version_2_settings
 
 from ratheal.fe_core import Scenario, simulate
 from ratheal.fe_core.errors import InputError, RathealError
+from ratheal.fe_core.model_versions import VERSION_3
 from ratheal.fe_core.progenitors import ProgenitorField, linear_tet_diffusion_matrices
 from ratheal.fe_core.rules import update_concentrations
-from ratheal.fe_core.settings import MeshSettings, ModelSettings, RuleSettings, settings_hash
+from ratheal.fe_core.settings import MeshSettings, ModelSettings, settings_hash
 from ratheal.fe_core.tissue_diffusion import BoneDiffusion, face_transmissibilities
 
 
@@ -85,7 +86,7 @@ def test_field_refuses_bad_coefficients_and_missing_sources() -> None:
 
 
 def test_capacity_scales_formation_and_leaves_resorption() -> None:
-    rules = RuleSettings()
+    rules = VERSION_3.rules  # all-or-nothing, absolute 7 %/day: the figures below by hand
     ev = np.array([0.0, 0.0, 0.0, 0.5])                  # bone window ×3, far outside ×1
     ed = np.array([0.01, 0.01, 0.01, 0.5])
     cb = np.array([0.0, 0.2, 0.5, 0.5])

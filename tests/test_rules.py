@@ -333,10 +333,16 @@ def test_understimulated_mask_is_bone_ev_range_below_ed_low() -> None:
 
 def test_understimulated_bone_resorbed_by_default() -> None:
     assert RuleSettings().understimulated_bone == "resorbed"
+    # the defaults' proportional rates resorb 7 % of the tissue present (deep in the lazy zone
+    # and outside the cartilage window, so at the full graded rate); absolute rates 7 points
     cb, cc = update_concentrations(np.array([0.5]), np.array([0.2]), np.zeros(1),
                                    np.full(1, 0.0005))
+    np.testing.assert_allclose(cb, 0.5 * (1 - RATE))
+    np.testing.assert_allclose(cc, 0.2 * (1 - RATE))  # εv = 0 is outside the cartilage window
+    cb, cc = update_concentrations(np.array([0.5]), np.array([0.2]), np.zeros(1),
+                                   np.full(1, 0.0005), PAPER)
     np.testing.assert_allclose(cb, 0.5 - RATE)
-    np.testing.assert_allclose(cc, 0.2 - RATE)  # εv = 0 is outside the cartilage window
+    np.testing.assert_allclose(cc, 0.2 - RATE)
 
 
 def test_understimulated_bone_maintained_variant() -> None:
@@ -384,13 +390,17 @@ def test_paper_rat_preset_keeps_the_paper_values() -> None:
 
 
 def test_default_thresholds_are_the_documented_calibration_not_the_paper():
-    # docs/CALIBRATION.md round 3, design R3 12; the paper's values stay a preset
+    # docs/CALIBRATION.md §1 and §3 row 23 (model version 4); the paper's values stay a preset
     r = RAT_THRESHOLDS
     assert (r.ev_cart_low, r.ev_cart_high, r.ed_cart_high, r.ed_bone_high) == (
-        -0.0589, -0.0131, 0.3519, 0.3734)
+        -0.1053218, -0.0109525, 0.2314134, 0.1982397)
+    assert (r.rate_scaling, r.rate_ramp_fraction, r.bone_diffusion_mm2_per_day) == (
+        "proportional", 0.1737041, 0.1156386)
     assert RuleSettings() == RAT_THRESHOLDS
     assert dataclasses.replace(r, ev_cart_low=-0.053, ev_cart_high=-0.012, ed_cart_high=0.23,
-                               ed_bone_high=0.29) == PAPER_RAT_THRESHOLDS
+                               ed_bone_high=0.29, rate_scaling="absolute",
+                               rate_ramp_fraction=0.0,
+                               bone_diffusion_mm2_per_day=0.0) == PAPER_RAT_THRESHOLDS
 
 
 def test_healing_mixture_uses_the_healing_connective_tissue():
