@@ -336,7 +336,10 @@ def test_version_help_and_completion():
                 "COMP_CWORD": "2"}
     done = _process(env=complete)
     assert done.returncode == 0 and done.stdout.split() == ["rollback"]
-    done = _process("--show-completion", "bash")
+    # typer detects the shell from the process's ancestors unless told not to; a test run
+    # without a shell among them (e.g. under setsid) would then get no shell at all
+    done = _process("--show-completion", "bash",
+                    env={"_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION": "1"})
     assert done.returncode == 0 and "_ratheal_completion" in done.stdout
 
 
