@@ -64,9 +64,9 @@ _PLAN_PROVENANCE_KEYS = ("id", "created_utc", "based_on", "size", "settings_hash
                          "status")
 
 #: Training-grid levels. BW: every 100 g over 250–550 g [paper range], plus 400 and 500 g:
-#: between 350 and 550 g the FE response changes from healing to stalled unions and back
-#: within one 100 g step (FE model version 2 and 3 data, docs/history/dataset.md), and a surrogate trained on the coarser grid had its
-#: worst validation errors there.
+#: with FE model versions 2 and 3 the response changed from healing to stalled unions and back
+#: between 350 and 550 g within one 100 g step (docs/history/dataset.md), and a surrogate
+#: trained on the coarser grid had its worst validation errors there.
 TRAIN_BODYWEIGHTS_G = (250.0, 350.0, 400.0, 450.0, 500.0, 550.0)
 #: Kax: 7 log-spaced levels from 10 to 119 N/mm (ratio ≈ 1.51), rounded to 0.01 N/mm.
 TRAIN_KAX_LEVELS = 7
