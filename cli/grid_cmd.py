@@ -243,7 +243,8 @@ def report(
 ) -> None:
     """Fit fidelity and time to heal over BW × Kax for gaps 1 and 2 mm (the paper's Fig. 6).
 
-    Reads the stored runs (also while a grid is still running).
+    Also checks the figure's trends (later healing for a larger gap, a lower Kax, a heavier
+    rat) over neighbouring levels. Reads the stored runs (also while a grid is still running).
 
     Example: ratheal grid report --design train --plot fig6.png
     """
@@ -253,6 +254,7 @@ def report(
     from ratheal.training_data.report import REPORT_GAPS_MM, format_report, plot_time_to_heal
     from ratheal.training_data.runner import design_table
     from ratheal.training_data.store import fit_summary
+    from ratheal.training_data.trends import heal_trends
 
     check_output_path("--plot", plot, PLOT_SUFFIXES)
     chosen = resolve_design(design)
@@ -268,6 +270,7 @@ def report(
         emit_csv(REPORT_COLUMNS, _report_rows(frame))
     else:
         emit_json({"design": name, "runs": len(frame), "fit": fit_summary(frame),
+                   "trends": [check.to_dict() for check in heal_trends(frame)],
                    "report_gaps_mm": list(REPORT_GAPS_MM),
                    "rows": [dict(zip(REPORT_COLUMNS, row, strict=True))
                             for row in _report_rows(frame)],

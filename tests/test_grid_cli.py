@@ -87,7 +87,12 @@ def test_run_status_report_commands(grid_app, tmp_path: Path, monkeypatch) -> No
     assert "time to heal (days), gap 1 mm" in report.output
     assert "time to heal (days), gap 2 mm" in report.output
     assert "8/8 below 5 %" in report.output
+    assert "trends of Fig. 6" in report.output
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    as_json = runner.invoke(grid_app, ["grid", "report", *design, *common, "--format", "json"])
+    trends = json.loads(as_json.output)["trends"]
+    assert [t["column"] for t in trends] == ["gap_mm", "kax_n_per_mm", "bodyweight_g"]
+    assert all(t["pairs"] == t["following"] + t["reversed"] for t in trends)
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ratheal.training_data.store import fit_summary
+from ratheal.training_data.trends import format_trends, heal_trends
 from ratheal.training_data.worker import DONE
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -81,7 +82,8 @@ def heal_grid(frame: pd.DataFrame, gap_mm: float) -> HealGrid:
 def format_report(
     frame: pd.DataFrame, name: str, gaps: Sequence[float] = REPORT_GAPS_MM
 ) -> str:
-    """A text report: run counts, fit fidelity and a time-to-heal table per gap."""
+    """A text report: run counts, fit fidelity, the trends of Fig. 6 and a time-to-heal table
+    per gap."""
     s = fit_summary(frame)
     failed = int((frame["status"] != DONE).sum())
     lines = [f"design {name}: {len(frame)} stored runs, {s['runs_done']} done, {failed} failed"]
@@ -92,6 +94,7 @@ def format_report(
             f"{s['below_limit']}/{s['runs_done']} below {s['limit_percent']:g} %; "
             f"{s['healed']} reach 90 % of intact"
         )
+        lines.extend(format_trends(heal_trends(frame)))
     for gap in gaps:
         grid = heal_grid(frame, gap)
         lines.append("")
