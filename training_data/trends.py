@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ratheal.fe_core.files import json_ready
+from ratheal.training_data.designs import DESIGN_COLUMNS
 from ratheal.training_data.worker import DONE
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -23,14 +25,15 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["TREND_INPUTS", "TrendCheck", "heal_trends", "format_trends"]
 
-#: The three trends: (column, what is harder, unit). Harder = the paper's later healing:
-#: a larger gap, a lower Kax, a heavier rat [paper, Fig. 6].
+#: The three trends: (column, what is harder, unit, whether the harder condition is the higher
+#: level). Harder = the paper's later healing: a larger gap, a lower Kax, a heavier rat
+#: [paper, Fig. 6].
 TREND_INPUTS = (
-    ("gap_mm", "larger gap", "mm"),
-    ("kax_n_per_mm", "lower Kax", "N/mm"),
-    ("bodyweight_g", "heavier rat", "g"),
+    ("gap_mm", "larger gap", "mm", True),
+    ("kax_n_per_mm", "lower Kax", "N/mm", False),
+    ("bodyweight_g", "heavier rat", "g", True),
 )
-_UNITS = {"bodyweight_g": "g", "kax_n_per_mm": "N/mm", "gap_mm": "mm"}
+_UNITS = {column: unit for column, _, unit, _ in TREND_INPUTS}
 
 
 @dataclass(frozen=True)
@@ -70,11 +73,7 @@ class TrendCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields (an infinite reversal as ``None``) plus ``following``."""
-        out = asdict(self)
-        out["following"] = self.following
-        if not math.isfinite(out["largest_reversal_days"]):
-            out["largest_reversal_days"] = None
-        return out
+        return json_ready({**asdict(self), "following": self.following})
 
 
 def _days_label(days: float) -> str:
@@ -85,10 +84,8 @@ def _level(column: str, value: float) -> str:
     return f"{value:g} {_UNITS[column]}"
 
 
-def _check(done: pd.DataFrame, column: str, harder: str) -> TrendCheck:
-    others = [c for c in _UNITS if c != column]
-    # The harder condition is the higher level for gap and bodyweight, the lower one for Kax.
-    harder_is_higher = column != "kax_n_per_mm"
+def _check(done: pd.DataFrame, column: str, harder: str, harder_is_higher: bool) -> TrendCheck:
+    others = [c for c in DESIGN_COLUMNS if c != column]
     pairs = reversed_count = both_never = 0
     worst_days, worst = 0.0, ""
     for keys, group in done.groupby(others, sort=True):
@@ -131,7 +128,7 @@ def heal_trends(frame: pd.DataFrame) -> list[TrendCheck]:
     done = frame[frame["status"] == DONE].copy()
     t_heal = done["t_heal_days"].astype(float).to_numpy()
     done["days_to_heal"] = np.where(np.isfinite(t_heal), t_heal, np.inf)
-    return [_check(done, column, harder) for column, harder, _ in TREND_INPUTS]
+    return [_check(done, column, harder, higher) for column, harder, _, higher in TREND_INPUTS]
 
 
 def format_trends(checks: list[TrendCheck]) -> list[str]:
