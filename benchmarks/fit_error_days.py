@@ -1,6 +1,6 @@
 """On which day does the sigmoid fit of each stored run miss the most?
 
-The paper's sigmoid fits missed by less than 5 % of intact; ours do not (docs/DATA.md §6).
+The paper's sigmoid fits missed by less than 5 % of intact; docs/DATA.md §6 gives ours.
 This script reads a stored table (default: the shipped training set), recomputes every run's fit
 residuals from its stored a, b, t0, and counts, among the runs that miss the limit, the day of
 the largest error — which tells whether the misfit sits at the start, at a kink or at the
@@ -31,8 +31,9 @@ import pandas as pd
 from ratheal.training_data.fitting import DEFAULT_BOUNDS, sigmoid
 
 DEFAULT_TABLE = Path(__file__).resolve().parents[1] / "training_data" / "data" / "train.parquet"
-#: Day bands of the report: the start, the kink of the first wave of ossification (elements that
-#: enter the bone window on day 1 saturate after 1 / 0.07 ≈ 14.3 days), and the rest.
+#: Day bands of the report: the start, the kink of the first wave of ossification under FE model
+#: version 3's all-or-nothing rates (elements that enter the bone window on day 1 saturate after
+#: 1 / 0.07 ≈ 14.3 days), and the rest.
 BANDS = ((0, 6, "days 0–6"), (7, 15, "days 7–15"), (16, 10_000, "day 16 on"))
 
 
@@ -101,7 +102,7 @@ def main() -> None:
     parser.add_argument("--table", type=Path, default=DEFAULT_TABLE)
     parser.add_argument("--design", help="train, validation or a design CSV (stored runs of "
                         "the current defaults, instead of --table)")
-    parser.add_argument("--limit", type=float, default=5.0, help="% of intact")
+    parser.add_argument("--limit", type=float, default=5.0, help="%% of intact")
     parser.add_argument("--minimax", action="store_true",
                         help="also the smallest max error any sigmoid reaches, per run")
     args = parser.parse_args()
