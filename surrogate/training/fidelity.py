@@ -37,9 +37,11 @@ __all__ = [
     "loo_metrics",
 ]
 
-#: Acceptance figures on the held-out validation design (docs/SURROGATE.md §5).
+#: Acceptance figures on the held-out validation design (docs/SURROGATE.md §5). The median is
+#: 3 % of intact since FE model version 4 (whose curves a sigmoid follows within 5 %); version 3's
+#: surrogate was accepted at 4 %.
 TARGETS = {
-    "median_max_abs_error_percent": 4.0,
+    "median_max_abs_error_percent": 3.0,
     "p90_max_abs_error_percent": 8.0,
     "median_abs_t_heal_error_days": 2.0,
     "band_coverage": (0.90, 0.99),
