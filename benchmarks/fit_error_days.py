@@ -120,8 +120,9 @@ def main() -> None:
         print(f"  largest error on {name}: {int((band & missing).sum())} of those "
               f"({int(band.sum())} of all runs)")
     common = Counter(days[missing].tolist()).most_common(3)
-    print("  most common days among them: "
-          + ", ".join(f"day {day} ({count})" for day, count in common))
+    if common:
+        print("  most common days among them: "
+              + ", ".join(f"day {day} ({count})" for day, count in common))
     if args.minimax:
         floor = np.array([
             minimax_error(np.asarray(run.days), np.asarray(run.kc_percent),
