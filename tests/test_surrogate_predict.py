@@ -77,6 +77,17 @@ def test_custom_days(synthetic_model):
     assert any("beyond the simulated period" in w for w in p.warnings)
 
 
+def test_a_far_off_day_bounds_the_t_heal_search(synthetic_model):
+    # Day 1e300 once asked the sigmoid path for a t_heal search grid of 1e300 days (ValueError).
+    assert synthetic_model.curve is None  # the sigmoid of the parameter GPs answers
+    far = predict(400, 50, 1.0, days=[0, 1e300], model=synthetic_model)
+    near = predict(400, 50, 1.0, days=[0, 1000], model=synthetic_model)
+    assert far.t_heal_search_days == near.t_heal_search_days == 2000.0
+    assert far.t_heal_days == pytest.approx(near.t_heal_days)
+    assert math.isfinite(far.t_heal_lower_days) and math.isfinite(far.t_heal_upper_days)
+    assert far.kc_mean[1] == pytest.approx(far.a)  # the plateau
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -22,6 +22,10 @@ __all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR", "ENVELOP
 CHUNK_SCENARIOS = 512
 #: The t_heal interval is searched up to this multiple of the simulated (or requested) days.
 T_HEAL_SEARCH_FACTOR = 2.0
+#: Requested days beyond this one do not lengthen the t_heal search further (a bound not reached
+#: by then is NaN: later, or never); it keeps the search grid bounded for far-off days such as
+#: 1e300, which would otherwise ask for an impossibly long grid.
+T_HEAL_SEARCH_CAP_DAYS = 1000.0
 #: Outputs of :meth:`SurrogateModel.evaluate` that hold the outcome envelope near the union/stall
 #: boundary (with a regime classifier only).
 ENVELOPE_KEYS = ("kc_envelope_lower", "kc_envelope_upper", "t_heal_envelope_lower",
@@ -175,7 +179,8 @@ class SurrogateModel:
         y, y_sd = natural_params(*self._gp_posterior(x), self.output_transforms)
         band = {"inflation": self.band_inflation, "floor_sd": self.band_floor_sd, "z": self.band_z}
         kc_mean, kc_lower, kc_upper, _ = kc_band(days, y, y_sd, **band)
-        search = T_HEAL_SEARCH_FACTOR * max(self.horizon_days, float(days.max()))
+        search = T_HEAL_SEARCH_FACTOR * max(self.horizon_days,
+                                            min(float(days.max()), T_HEAL_SEARCH_CAP_DAYS))
         lo, hi = t_heal_interval(y, y_sd, horizon=search, level=self.heal_level, **band)
         return self._assemble(y, y_sd, lo, hi, (kc_mean, kc_lower, kc_upper), search)
 
