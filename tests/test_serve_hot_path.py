@@ -5,6 +5,7 @@ route sends, and the single answer's JSON written from the prediction is the byt
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import logging
 
@@ -110,14 +111,15 @@ def test_an_unexpected_failure_is_answered_by_the_route(monkeypatch, caplog):
 def test_the_answer_written_from_the_prediction_is_the_bytes_of_its_dict(days):
     model = load_model()
     rng = np.random.default_rng(3)
-    nan_seen = False
-    for _ in range(60):  # inside and far outside the validity range (NaN t_heal bounds)
+    for _ in range(60):  # inside and far outside the validity range
         scenario = (rng.uniform(100, 900), float(np.exp(rng.uniform(0, 7))), rng.uniform(0.1, 5))
         p = predict(*scenario, days, model=model)
         p.model.update({"id": "shipped", "source": "shipped"})
         assert encode_prediction(p) == orjson.dumps(p.to_dict()), scenario
-        nan_seen |= bool(np.isnan([p.t_heal_days, p.t_heal_upper_days]).any())
-    assert nan_seen
+    # NaN t_heal bounds (a scenario that does not heal within the search): made explicitly, as a
+    # shipped model may heal everywhere.
+    never = dataclasses.replace(p, t_heal_days=float("nan"), t_heal_upper_days=float("nan"))
+    assert encode_prediction(never) == orjson.dumps(never.to_dict())
 
 
 def test_an_array_orjson_cannot_write_goes_through_json_ready():
