@@ -78,7 +78,7 @@ def test_custom_days(synthetic_model):
 
 
 def test_a_far_off_day_bounds_the_t_heal_search(synthetic_model):
-    # Day 1e300 once asked the sigmoid path for a t_heal search grid of 1e300 days (ValueError).
+    # A requested day of 1e300 must not ask for a t_heal search grid of 1e300 days.
     assert synthetic_model.curve is None  # the sigmoid of the parameter GPs answers
     far = predict(400, 50, 1.0, days=[0, 1e300], model=synthetic_model)
     near = predict(400, 50, 1.0, days=[0, 1000], model=synthetic_model)

@@ -16,7 +16,8 @@ from ratheal.surrogate.query.regime import RegimeClassifier
 from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch, parameter_gain
 from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 
-__all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR", "ENVELOPE_KEYS"]
+__all__ = ["SurrogateModel", "CHUNK_SCENARIOS", "T_HEAL_SEARCH_FACTOR", "T_HEAL_SEARCH_CAP_DAYS",
+           "t_heal_search_days", "ENVELOPE_KEYS"]
 
 #: Scenarios evaluated per block in :meth:`SurrogateModel.evaluate` (bounds memory use).
 CHUNK_SCENARIOS = 512
@@ -30,6 +31,14 @@ T_HEAL_SEARCH_CAP_DAYS = 1000.0
 #: boundary (with a regime classifier only).
 ENVELOPE_KEYS = ("kc_envelope_lower", "kc_envelope_upper", "t_heal_envelope_lower",
                  "t_heal_envelope_upper")
+
+
+def t_heal_search_days(horizon_days: float, days: np.ndarray) -> float:
+    """Last day of the t_heal interval search: :data:`T_HEAL_SEARCH_FACTOR` times the simulated
+    horizon or the last requested day, whichever is later, the latter counted up to
+    :data:`T_HEAL_SEARCH_CAP_DAYS`."""
+    last_requested = min(float(np.max(days)), T_HEAL_SEARCH_CAP_DAYS)
+    return T_HEAL_SEARCH_FACTOR * max(horizon_days, last_requested)
 
 
 @dataclass(eq=False)
@@ -123,8 +132,8 @@ class SurrogateModel:
         -----
         ``t_heal`` is the sigmoid's 90 % day t0 − b·ln(a/90 − 1) at the posterior mean (NaN if
         a ≤ 90), as in the training data, also when it lies after the simulated days. The
-        interval comes from the band's crossings of 90 % within ``T_HEAL_SEARCH_FACTOR`` times
-        the simulated (or requested) days; a bound not reached there is NaN (open).
+        interval comes from the band's crossings of 90 % up to :func:`t_heal_search_days`; a bound
+        not reached there is NaN (open).
         With a curve model, ``kc_*`` on the simulated days come from it, after them from the
         sigmoid.
         """
@@ -179,8 +188,7 @@ class SurrogateModel:
         y, y_sd = natural_params(*self._gp_posterior(x), self.output_transforms)
         band = {"inflation": self.band_inflation, "floor_sd": self.band_floor_sd, "z": self.band_z}
         kc_mean, kc_lower, kc_upper, _ = kc_band(days, y, y_sd, **band)
-        search = T_HEAL_SEARCH_FACTOR * max(self.horizon_days,
-                                            min(float(days.max()), T_HEAL_SEARCH_CAP_DAYS))
+        search = t_heal_search_days(self.horizon_days, days)
         lo, hi = t_heal_interval(y, y_sd, horizon=search, level=self.heal_level, **band)
         return self._assemble(y, y_sd, lo, hi, (kc_mean, kc_lower, kc_upper), search)
 

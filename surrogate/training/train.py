@@ -36,7 +36,7 @@ from ratheal.surrogate.query.band import (
     t_heal_interval,
 )
 from ratheal.surrogate.query.curve_basis import DEFAULT_CURVE_COMPONENTS, CurveBasis
-from ratheal.surrogate.query.model import T_HEAL_SEARCH_FACTOR, SurrogateModel
+from ratheal.surrogate.query.model import SurrogateModel, t_heal_search_days
 from ratheal.surrogate.query.sigmoid_batch import fit_sigmoid_batch
 from ratheal.surrogate.query.transforms import OUTPUT_NAMES, feature_matrix, scale_features
 from ratheal.surrogate.training.fidelity import curve_fidelity, loo_metrics, summarize, validate
@@ -127,7 +127,7 @@ def _loo_curve_records(data, y_loo, y_sd_loo, band) -> list[dict[str, Any]]:
     for i, d in enumerate(data.days):
         ym, ys = y_loo[i : i + 1], y_sd_loo[i : i + 1]
         m, lo, hi, _ = kc_band(d, ym, ys, **band)
-        early, late = t_heal_interval(ym, ys, horizon=T_HEAL_SEARCH_FACTOR * float(d.max()),
+        early, late = t_heal_interval(ym, ys, horizon=t_heal_search_days(float(d.max()), d),
                                       level=HEALED_LEVEL_PERCENT, **band)
         means.append(m[0])
         lowers.append(lo[0])
