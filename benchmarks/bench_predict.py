@@ -8,14 +8,20 @@ Measures
 4. a baseline process that loads the scikit-learn GP models with joblib and predicts the same
    scenario's curve — and the ratio of 4 to 3.
 
-The GPs are fitted here (the baseline needs the scikit-learn objects) on the training table:
-``--data PATH``, else the shipped table if it exists, else a SYNTHETIC table with the shape of
-the training grid (test data from ``tests/surrogate_synth.py``; the output says so). Speed does
-not depend on the numbers in the table, only on its size.
+Figures 1–3 time a model's own files: ``--model STEM``, by default the shipped model
+(``surrogate/models/surrogate``), so they are the speed of what a user gets — the answering
+model (curve model or sigmoid of the parameter GPs) is the model's own. The baseline needs the
+scikit-learn objects, so its GPs are fitted here with that model's settings (kernel, features,
+transforms; a curve GP only if the model answers with one) on the training table: ``--data
+PATH``, else the shipped table(s). Without a shipped model (``--model fit``, or no model files),
+a model is fitted here and timed, on the shipped table or, if there is none, on a SYNTHETIC
+table with the shape of the training grid (test data from ``tests/surrogate_synth.py``; the
+output says so). Speed does not depend on the numbers in the table, only on its size.
 
 Usage::
 
-    python benchmarks/bench_predict.py [--data TABLE.parquet] [--repeat 7] [--json OUT.json]
+    python benchmarks/bench_predict.py [--model STEM|fit] [--data TABLE.parquet] [--repeat 7]
+                                       [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -121,6 +127,38 @@ def _training_table(data: str | None) -> tuple[Any, str]:
             "not exist yet")
 
 
+def _model_stem(option: str | None) -> Path | None:
+    """The model files to time: ``--model STEM``, else the shipped model if it exists;
+    None (fit one here) for ``--model fit`` or when there is no shipped model."""
+    from ratheal.surrogate.query.artifact import DEFAULT_MODEL_STEM, model_paths
+
+    if option == "fit":
+        return None
+    stem = Path(option) if option is not None else Path(DEFAULT_MODEL_STEM)
+    if all(path.is_file() for path in model_paths(stem)):
+        return stem
+    if option is not None:
+        raise SystemExit(f"error: no model files {stem}.npz + {stem}.json")
+    return None
+
+
+def _fit(table: Any, timed: Any) -> tuple[Any, Any]:
+    """Fit the GPs the baseline loads: with the timed model's settings when there is one (its
+    kernel, features and transforms; a curve model only if it answers with one), else the
+    defaults. Returns the fitted model and its scikit-learn estimator."""
+    from ratheal.surrogate.training.estimator import GPSurrogate
+    from ratheal.surrogate.training.train import train_surrogate
+
+    if timed is None:
+        return train_surrogate(table, estimator=GPSurrogate(), return_estimator=True)
+    settings = timed.metadata["settings"]
+    params = {k: (tuple(v) if isinstance(v, list) else v)
+              for k, v in settings.items() if k in GPSurrogate().get_params()}
+    components = settings.get("curve_components", 0) if timed.curve is not None else 0
+    return train_surrogate(table, estimator=GPSurrogate(**params), curve_components=components,
+                           curve_selection="always", return_estimator=True)
+
+
 def _cli_command(stem: Path, env: dict[str, str]) -> tuple[list[str], str]:
     script = Path(sys.executable).parent / "ratheal"
     cmd = [str(script), *ARGS, "--model", str(stem)]
@@ -138,6 +176,9 @@ def _cli_command(stem: Path, env: dict[str, str]) -> tuple[list[str], str]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print the figures, and return them."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default=None,
+                        help="model files to time (STEM of STEM.npz + STEM.json; default the "
+                             "shipped model) or 'fit' to time a model fitted here")
     parser.add_argument("--data", help="training table (parquet)")
     parser.add_argument("--repeat", type=int, default=7, help="runs per process timing")
     parser.add_argument("--json", help="also write the figures to this file")
@@ -146,31 +187,37 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import joblib
 
     from ratheal.surrogate import load_model, predict, save_model
-    from ratheal.surrogate.training.estimator import GPSurrogate
-    from ratheal.surrogate.training.train import train_surrogate
 
+    timed_stem = _model_stem(opts.model)
+    timed = None if timed_stem is None else load_model(timed_stem)
     table, source = _training_table(opts.data)
     print(f"data: {source}")
     start = time.perf_counter()
-    model, est = train_surrogate(table, estimator=GPSurrogate(), return_estimator=True)
+    model, est = _fit(table, timed)
     fit_s = time.perf_counter() - start
-    n_train = model.metadata["training_data"]["n_used"]
-    kind = (f"curve model ({model.curve.n_components} components)" if model.curve is not None
+    if timed is None:
+        timed, what = model, "a model fitted here"
+    else:
+        what = f"the model files {timed_stem}"
+    n_train = timed.metadata["training_data"]["n_used"]
+    kind = (f"curve model ({timed.curve.n_components} components)" if timed.curve is not None
             else "sigmoid of the parameter GPs")
-    print(f"fitted on {n_train} runs in {fit_s:.1f} s; answering: {kind}")
+    print(f"timed: {what}, trained on {n_train} runs; answering: {kind}")
+    print(f"baseline GPs fitted on {model.metadata['training_data']['n_used']} runs in "
+          f"{fit_s:.1f} s (kernel {model.metadata['settings']['kernel']})")
 
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
         stem = Path(tmp) / "surrogate"
-        save_model(model, stem)
+        save_model(timed, stem)
         joblib.dump(est, Path(tmp) / "sklearn_gps.joblib")
         baseline_args = [str(Path(tmp) / "sklearn_gps.joblib")]
-        if model.curve is not None:
+        if timed.curve is not None:
             from ratheal.surrogate.training.curve_estimator import CurveGP
             from ratheal.surrogate.training.table import curve_table
 
             data = curve_table(table, require_fit=True)
-            curve_est = CurveGP(n_components=model.curve.n_components).fit(
+            curve_est = CurveGP(n_components=timed.curve.n_components).fit(
                 data.inputs, np.stack(data.kc))
             joblib.dump(curve_est, Path(tmp) / "sklearn_curve_gps.joblib")
             baseline_args.append(str(Path(tmp) / "sklearn_curve_gps.joblib"))
@@ -199,6 +246,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     figures = {
         "data": source,
+        "timed_model": what,
         "n_training_runs": n_train,
         "answering_model": kind,
         "single_ms": single_ms,
