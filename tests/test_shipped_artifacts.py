@@ -123,6 +123,11 @@ def test_the_model_was_trained_on_exactly_the_shipped_training_tables(shipped):
     assert (len(data), data.n_rows, data.n_failed) == (
         recorded["n_used"], recorded["n_rows"], recorded["n_failed"])
     assert data.provenance == recorded["provenance"]
+    # the provenance names the tables inside the checkout, not the path of a machine
+    assert recorded["source"] == " + ".join(
+        p.relative_to(p.parents[2]).as_posix() for p in default_training_tables()), RETRAIN
+    validation_source = shipped.metadata["metrics"]["validation"]["table"]["source"]
+    assert validation_source == "training_data/data/validation.parquet", RETRAIN
 
 
 def test_the_shipped_tables_match_their_provenance_files():

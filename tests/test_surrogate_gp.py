@@ -15,7 +15,8 @@ from surrogate_synth import grid_inputs, lhs_inputs, make_table, trained_synthet
 from ratheal.surrogate.query.gp_numpy import NumpyGP, StackedGPs
 from ratheal.surrogate.query.transforms import feature_bounds, feature_matrix, scale_features
 from ratheal.surrogate.training.estimator import GPSurrogate, export_gpr
-from ratheal.surrogate.training.table import curve_table
+from ratheal.surrogate.training.table import curve_table, portable_source_name
+from ratheal.training_data.runs import PACKAGE_STORE
 
 QUERY = np.vstack([lhs_inputs(200, seed=11), [[250.0, 10.0, 0.5], [550.0, 119.0, 2.0],
                                               [700.0, 5.0, 3.0]]])  # incl. corners, outside
@@ -197,3 +198,12 @@ def test_stacked_gps_refuse_gps_that_do_not_share_inputs_or_nu():
     for mixed in ((a[0], b[0]), (a[0], c[0])):
         with pytest.raises(ValueError, match="share their training inputs and nu"):
             StackedGPs(mixed)
+
+
+def test_portable_source_names_are_relative_to_the_checkout_only_inside_it(tmp_path):
+    inside = PACKAGE_STORE / "data" / "train.parquet"
+    outside = tmp_path / "mine.parquet"
+    assert portable_source_name(f"{inside} + {outside}") == (
+        f"training_data/data/train.parquet + {outside}")
+    assert portable_source_name("DataFrame") == "DataFrame"
+    assert portable_source_name("relative/table.parquet") == "relative/table.parquet"

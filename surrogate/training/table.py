@@ -19,6 +19,7 @@ import numpy as np
 from ratheal.fe_core.curves import time_to_heal
 from ratheal.fe_core.errors import RathealError
 from ratheal.surrogate.query.transforms import INPUT_NAMES, OUTPUT_NAMES
+from ratheal.training_data.runs import PACKAGE_STORE
 from ratheal.training_data.store import load_table as read_table
 from ratheal.training_data.store import shipped_table_path
 
@@ -30,6 +31,7 @@ __all__ = [
     "default_training_tables",
     "CurveTable",
     "load_table",
+    "portable_source_name",
     "curve_table",
 ]
 
@@ -114,7 +116,7 @@ class CurveTable:
     def summary(self) -> dict[str, Any]:
         """JSON-ready description for the model's metadata."""
         return {
-            "source": self.source,
+            "source": portable_source_name(self.source),
             "sha256": self.sha256(),
             "n_rows": self.n_rows,
             "n_used": len(self),
@@ -129,6 +131,24 @@ def source_name(source: Any) -> str:
     if isinstance(source, (list, tuple)):
         return " + ".join(source_name(s) for s in source)
     return "DataFrame" if hasattr(source, "columns") else str(source)
+
+
+def portable_source_name(name: str) -> str:
+    """``name`` (of :func:`source_name`) for metadata: absolute paths inside the checkout or
+    installed package (the folder holding ``training_data/``) relative to it, e.g.
+    ``training_data/data/train.parquet``, so that a model's provenance does not name the
+    machine it was trained on; other names unchanged."""
+    root = PACKAGE_STORE.parent
+    parts = []
+    for part in name.split(" + "):
+        path = Path(part)
+        if path.is_absolute():
+            try:
+                part = path.resolve().relative_to(root).as_posix()
+            except (ValueError, OSError):
+                pass
+        parts.append(part)
+    return " + ".join(parts)
 
 
 def load_table(source: Any):
