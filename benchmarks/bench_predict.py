@@ -152,11 +152,10 @@ def _fit(table: Any, timed: Any) -> tuple[Any, Any]:
     if timed is None:
         return train_surrogate(table, estimator=GPSurrogate(), return_estimator=True)
     settings = timed.metadata["settings"]
-    params = {k: (tuple(v) if isinstance(v, list) else v)
-              for k, v in settings.items() if k in GPSurrogate().get_params()}
     components = settings.get("curve_components", 0) if timed.curve is not None else 0
-    return train_surrogate(table, estimator=GPSurrogate(**params), curve_components=components,
-                           curve_selection="always", return_estimator=True)
+    return train_surrogate(table, estimator=GPSurrogate.from_settings(settings),
+                           curve_components=components, curve_selection="always",
+                           return_estimator=True)
 
 
 def _cli_command(stem: Path, env: dict[str, str]) -> tuple[list[str], str]:

@@ -72,7 +72,7 @@ def test_radius_below_the_element_spacing_reproduces_the_element_wise_rules():
     plain = simulate(scenario, short)
     tiny = simulate(scenario, _with_radius(short, 1e-6))  # each element averages only itself
     smoothed = simulate(scenario, _with_radius(short, 1.0))
-    # an element's average over itself, w·x / w, may round in the last bit; the defaults'
+    # an element's average over itself, w·x / w, may differ from x in the last bit; the defaults'
     # graded, proportional rates carry that on (7e-10 % of intact on day 1, measured) where
     # all-or-nothing windows rounded it away, so the same curve is equal to 1e-6 % of intact
     np.testing.assert_allclose(tiny.kc_percent, plain.kc_percent, rtol=0, atol=1e-6)

@@ -369,20 +369,6 @@ def _stage(name: str, progress: Callable[[str], None] | None, message: str | Non
         hook(name)
 
 
-def _estimator_params(current: Any, restarts: int | None) -> dict[str, Any]:
-    from ratheal.surrogate.training.estimator import GPSurrogate
-
-    allowed = GPSurrogate().get_params()
-    params: dict[str, Any] = {}
-    if current is not None:
-        for key, value in (current.metadata.get("settings") or {}).items():
-            if key in allowed:
-                params[key] = tuple(value) if isinstance(value, list) else value
-    if restarts is not None:
-        params["n_restarts_optimizer"] = restarts
-    return params
-
-
 def _curve_params(current: Any) -> dict[str, Any]:
     """The current model's curve-model and kernel-selection settings (the defaults for a
     model without them)."""
@@ -603,8 +589,9 @@ def _retrain_locked(options: RetrainOptions, store: ModelStore,
     if len(data) < 5:
         raise RathealError(f"only {len(data)} usable training runs (base table + model store): "
                            "at least 5 are needed; nothing was promoted")
-    candidate = train_surrogate(data, estimator=GPSurrogate(**_estimator_params(current,
-                                                                                options.restarts)),
+    restarts = {} if options.restarts is None else {"n_restarts_optimizer": options.restarts}
+    settings = None if current is None else current.metadata.get("settings")
+    candidate = train_surrogate(data, estimator=GPSurrogate.from_settings(settings, **restarts),
                                 **_curve_params(current), regime_classifier=regime_classifier)
     seconds["fit"] = time.perf_counter() - t0
     _stage("fitted", progress, f"refitted on {len(data)} runs ({seconds['fit']:.1f} s)")

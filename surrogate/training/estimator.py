@@ -114,6 +114,16 @@ class GPSurrogate(_GPSettingsMixin, RegressorMixin, BaseEstimator):
 
     output_transforms: tuple[str, ...] = DEFAULT_OUTPUT_TRANSFORMS
 
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any] | None, **changes: Any) -> GPSurrogate:
+        """An unfitted estimator with the GP settings a model recorded (its metadata's
+        ``settings``; JSON lists become tuples, keys that are not estimator parameters are
+        ignored), then ``changes``; None gives the defaults."""
+        allowed = cls().get_params()
+        params = {key: tuple(value) if isinstance(value, list) else value
+                  for key, value in (settings or {}).items() if key in allowed}
+        return cls(**(params | changes))
+
     # -- helpers -------------------------------------------------------------------------------
 
     @staticmethod

@@ -126,10 +126,14 @@ class CurveTable:
         }
 
 
+#: How :func:`source_name` joins the names of several tables.
+_SOURCES_JOINED_BY = " + "
+
+
 def source_name(source: Any) -> str:
     """How a table source is named in messages and metadata (paths joined by " + ")."""
     if isinstance(source, (list, tuple)):
-        return " + ".join(source_name(s) for s in source)
+        return _SOURCES_JOINED_BY.join(source_name(s) for s in source)
     return "DataFrame" if hasattr(source, "columns") else str(source)
 
 
@@ -140,7 +144,7 @@ def portable_source_name(name: str) -> str:
     machine it was trained on; other names unchanged."""
     root = PACKAGE_STORE.parent
     parts = []
-    for part in name.split(" + "):
+    for part in name.split(_SOURCES_JOINED_BY):
         path = Path(part)
         if path.is_absolute():
             try:
@@ -148,7 +152,7 @@ def portable_source_name(name: str) -> str:
             except (ValueError, OSError):
                 pass
         parts.append(part)
-    return " + ".join(parts)
+    return _SOURCES_JOINED_BY.join(parts)
 
 
 def load_table(source: Any):
